@@ -1,0 +1,44 @@
+"""The `ballu-rt` command line: one entry point, one subcommand module per layer.
+
+Every module of this package that defines ``register(subparsers)`` adds its subcommand(s) and sets ``func`` on
+each parser; modules are found by name, so adding a layer's commands never edits this file. Heavy dependencies are imported inside the handlers, so ``ballu-rt --help`` stays fast
+and works on the robot without MuJoCo or torch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+
+from ballu_rt.errors import BalluError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ballu-rt", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name):
+        if info.name.startswith("_"):
+            continue
+        module = importlib.import_module(f"{__name__}.{info.name}")
+        register = getattr(module, "register", None)
+        if register is not None:
+            register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except BalluError as err:
+        print(f"ballu-rt: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Set up a development/CI environment from the project's own files: system packages, a venv in .venv with the
+# CPU build of torch, and ballu-rt installed editable with every extra. Safe to run again; fast when up to date.
+# Sourced by scripts/main.sh and scripts/test.sh; leaves the venv activated.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+
+# System packages: compiler, EGL/Mesa for headless MuJoCo rendering, systemd-analyze for the unit check.
+APT_PACKAGES=(g++ python3-venv python3-dev libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 systemd)
+missing=()
+for pkg in "${APT_PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ]; then
+    echo "setup: installing system packages: ${missing[*]}"
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+  else
+    echo "setup: warning: missing system packages (run as root to install): ${missing[*]}" >&2
+  fi
+fi
+
+PY="${PYTHON:-python3}"
+if [ ! -x .venv/bin/python ]; then
+  echo "setup: creating .venv"
+  "$PY" -m venv .venv
+fi
+# shellcheck disable=SC1091
+source .venv/bin/activate
+export PIP_DISABLE_PIP_VERSION_CHECK=1
+
+# torch: the CPU build first, so that no dependency pulls a multi-GB CUDA build.
+if ! python -c "import torch" 2>/dev/null; then
+  echo "setup: installing torch (CPU build)"
+  pip install -q "torch==2.13.0" || pip install -q torch --index-url https://download.pytorch.org/whl/cpu
+fi
+
+# The build tools, then the project itself (editable: Python edits are live, C++ is rebuilt on reinstall).
+stamp=.venv/.ballu-setup-stamp
+want="$(cat pyproject.toml CMakeLists.txt $(find cpp -name 'CMakeLists.txt' -o -name '*.cpp' -o -name '*.hpp' | sort) 2>/dev/null | sha256sum | cut -d' ' -f1)"
+if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ] || ! python -c "import ballu_rt._core" 2>/dev/null; then
+  echo "setup: installing ballu-rt[all] (builds the C++ core)"
+  pip install -q "scikit-build-core>=0.10" "pybind11>=2.13" cmake ninja
+  pip install -q --no-build-isolation -e ".[all]"
+  echo "$want" > "$stamp"
+fi
