@@ -30,11 +30,13 @@ fi
 # shellcheck disable=SC1091
 source .venv/bin/activate
 export PIP_DISABLE_PIP_VERSION_CHECK=1
+# pip warns about every package missing from this machine's local indexes; keep real errors only.
+pipq() { pip install -q "$@" 2> >(grep -v "is ignored: it is neither a file nor a directory" >&2); }
 
 # torch: the CPU build first, so that no dependency pulls a multi-GB CUDA build.
 if ! python -c "import torch" 2>/dev/null; then
   echo "setup: installing torch (CPU build)"
-  pip install -q "torch==2.13.0" || pip install -q torch --index-url https://download.pytorch.org/whl/cpu
+  pipq "torch==2.13.0" || pipq torch --index-url https://download.pytorch.org/whl/cpu
 fi
 
 # The build tools, then the project itself (editable: Python edits are live, C++ is rebuilt on reinstall).
@@ -42,7 +44,7 @@ stamp=.venv/.ballu-setup-stamp
 want="$(cat pyproject.toml CMakeLists.txt $(find cpp -name 'CMakeLists.txt' -o -name '*.cpp' -o -name '*.hpp' | sort) 2>/dev/null | sha256sum | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ] || ! python -c "import ballu_rt._core" 2>/dev/null; then
   echo "setup: installing ballu-rt[all] (builds the C++ core)"
-  pip install -q "scikit-build-core>=0.10" "pybind11>=2.13" cmake ninja
-  pip install -q --no-build-isolation -e ".[all]"
+  pipq "scikit-build-core>=0.10" "pybind11>=2.13" cmake ninja
+  pipq --no-build-isolation -e ".[all]"
   echo "$want" > "$stamp"
 fi
