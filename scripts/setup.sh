@@ -36,7 +36,7 @@ pipq() { pip install -q "$@" 2> >(grep -v "is ignored: it is neither a file nor 
 # torch: the CPU build first, so that no dependency pulls a multi-GB CUDA build.
 if ! python -c "import torch" 2>/dev/null; then
   echo "setup: installing torch (CPU build)"
-  pipq "torch==2.13.0" || pipq torch --index-url https://download.pytorch.org/whl/cpu
+  pipq "torch==2.13.0"
 fi
 
 # The build tools, then the project itself (editable: Python edits are live, C++ is rebuilt on reinstall).
