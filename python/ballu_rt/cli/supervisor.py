@@ -1,0 +1,203 @@
+"""`ballu-rt up | status | stop | restart | logs`: run a launch file and talk to its supervisor."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from ballu_rt.errors import BalluError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("up", help="run a launch file in the foreground (Ctrl-C or `ballu-rt stop` stops it)",
+                       description="Create the bus of the launch file's namespace, start its processes in "
+                                   "dependency order, restart them by policy, and remove everything on stop.")
+    p.add_argument("config", help="launch file, e.g. config/sim.yaml")
+    p.add_argument("-n", "--namespace", help="run under another namespace than the file's (e.g. for tests)")
+    p.add_argument("--run-dir", help="folder for this run's logs (default: a new <run_dir>/<timestamp>)")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="stop after S seconds of the launch file's clock (simulated seconds for clock: sim)")
+    p.add_argument("--check", action="store_true", help="only validate the launch file and print the plan")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar for --duration")
+    p.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors")
+    p.set_defaults(func=_up)
+
+    def with_namespace(parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("-n", "--namespace",
+                            help="namespace of the supervisor (default: the only one running)")
+
+    p = sub.add_parser("status", help="processes of a running supervisor: pid, state, restarts, loop timing")
+    with_namespace(p)
+    p.add_argument("--json", action="store_true", help="print the raw status as JSON")
+    p.set_defaults(func=_status)
+
+    p = sub.add_parser("stop", help="stop a running supervisor and everything it runs")
+    with_namespace(p)
+    p.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for the stop (default 60)")
+    p.set_defaults(func=_stop)
+
+    p = sub.add_parser("restart", help="restart one process of a running supervisor")
+    with_namespace(p)
+    p.add_argument("name")
+    p.set_defaults(func=_restart)
+
+    p = sub.add_parser("logs", help="print (or follow) the output of one supervised process")
+    with_namespace(p)
+    p.add_argument("name")
+    p.add_argument("-f", "--follow", action="store_true", help="keep printing new output (Ctrl-C ends)")
+    p.add_argument("--tail", type=int, default=0, metavar="N", help="only the last N lines")
+    p.set_defaults(func=_logs)
+
+
+def _setup_logging(quiet: bool) -> None:
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(asctime)s.%(msecs)03d supervisor: %(message)s", "%H:%M:%S"))
+    logger = logging.getLogger("ballu_rt.supervisor")
+    logger.handlers[:] = [handler]
+    logger.setLevel(logging.WARNING if quiet else logging.INFO)
+    logger.propagate = False
+
+
+def _up(args: argparse.Namespace) -> int:
+    from ballu_rt.supervisor.config import load_launch
+
+    cfg = load_launch(args.config)
+    if args.check:
+        print(f"{cfg.path}: OK — namespace '{args.namespace or cfg.namespace}', clock {cfg.clock}, "
+              f"{len(cfg.processes)} processes in start order:")
+        for spec in cfg.processes:
+            what = spec.module or " ".join(spec.command or ())
+            after = f" after {', '.join(spec.after)}" if spec.after else ""
+            print(f"  {spec.name:<14} {what}{after}  [restart {spec.restart.policy.value}]")
+        return 0
+    from ballu_rt.supervisor.daemon import Supervisor
+
+    _setup_logging(args.quiet)
+    sup = Supervisor(cfg, namespace=args.namespace, run_dir=args.run_dir, duration_s=args.duration,
+                     progress=not args.no_progress)
+    return sup.run()
+
+
+def _client(namespace: str | None) -> Any:
+    from ballu_rt.supervisor import paths
+    from ballu_rt.supervisor.control_socket import ControlClient, SupervisorNotRunning
+
+    if namespace is None:
+        socks = sorted(paths.runtime_dir().glob("*.sock"))
+        live = []
+        for s in socks:
+            try:
+                ControlClient(s, timeout_s=1.0).close()
+                live.append(s.stem)
+            except SupervisorNotRunning:
+                continue
+        if not live:
+            raise SupervisorNotRunning(f"no supervisor is running (looked in {paths.runtime_dir()})")
+        if len(live) > 1:
+            raise BalluError(f"several supervisors are running ({', '.join(live)}): "
+                             "choose one with -n NAMESPACE")
+        namespace = live[0]
+    return ControlClient(paths.socket_path(namespace))
+
+
+def _check(reply: dict[str, Any]) -> dict[str, Any]:
+    if not reply.get("ok"):
+        raise BalluError(reply.get("error", "the supervisor refused the request"))
+    return reply
+
+
+def _fmt(value: Any, spec: str, unit: str = "") -> str:
+    if value is None:
+        return "-"
+    return f"{value:{spec}}{unit}"
+
+
+def format_status(st: dict[str, Any]) -> str:
+    sim = f", sim time {st['sim_time_s']:.2f} s" if st.get("sim_time_s") is not None else ""
+    lines = [f"namespace {st['namespace']} (supervisor pid {st['pid']}, up {st['uptime_s']:.0f} s{sim}"
+             f"{', STOPPING' if st['stopping'] else ''})  run dir {st['run_dir']}"]
+    header = ("PROCESS", "PID", "STATE", "RESTARTS", "RATE", "OVERRUNS", "JITTER p99", "HEARTBEAT", "NOTE")
+    rows = [header]
+    for p in st["processes"]:
+        rate = "-"
+        if p["rate_hz"] is not None:
+            rate = f"{p['rate_hz']:.1f}" + (f"/{p['target_rate_hz']:g} Hz" if p["target_rate_hz"] else " Hz")
+        rows.append((p["name"], _fmt(p["pid"], "d"), p["state"], str(p["restarts"]), rate,
+                     _fmt(p["overruns"], "d"), _fmt(p["jitter_p99_us"], ".0f", " µs"),
+                     _fmt(p["heartbeat_age_s"], ".2f", " s ago"), p["reason"]))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(header) - 1)]
+    for r in rows:
+        lines.append("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)) + "  " + r[-1])
+    return "\n".join(line.rstrip() for line in lines)
+
+
+def _status(args: argparse.Namespace) -> int:
+    import json
+
+    with _client(args.namespace) as client:
+        st = _check(client.request("status"))
+    print(json.dumps(st, indent=2) if args.json else format_status(st))
+    return 0
+
+
+def _stop(args: argparse.Namespace) -> int:
+    with _client(args.namespace) as client:
+        st = _check(client.request("status"))
+        _check(client.request("stop"))
+        try:
+            _check(client.receive(timeout_s=args.timeout))
+        except TimeoutError:
+            raise BalluError(f"the supervisor of '{st['namespace']}' did not stop within "
+                             f"{args.timeout:g} s") from None
+    print(f"stopped namespace {st['namespace']}")
+    return 0
+
+
+def _restart(args: argparse.Namespace) -> int:
+    with _client(args.namespace) as client:
+        _check(client.request("restart", name=args.name))
+    print(f"restarting {args.name}")
+    return 0
+
+
+def _logs(args: argparse.Namespace) -> int:
+    from ballu_rt.supervisor.control_socket import SupervisorNotRunning
+
+    with _client(args.namespace) as client:
+        path = Path(_check(client.request("logs", name=args.name))["path"])
+    if not path.exists():
+        print(f"({args.name} has written nothing yet: {path})", file=sys.stderr)
+        if not args.follow:
+            return 0
+    with open(path, "rb") if path.exists() else _wait_open(path) as f:
+        data = f.read()
+        if args.tail:
+            data = b"\n".join(data.split(b"\n")[-args.tail - 1:])
+        sys.stdout.buffer.write(data)
+        sys.stdout.flush()
+        if not args.follow:
+            return 0
+        last_check = time.monotonic()
+        while True:
+            chunk = f.read()
+            if chunk:
+                sys.stdout.buffer.write(chunk)
+                sys.stdout.flush()
+                continue
+            if time.monotonic() - last_check > 1.0:  # end when the supervisor is gone
+                last_check = time.monotonic()
+                try:
+                    _client(args.namespace).close()
+                except (SupervisorNotRunning, BalluError):
+                    return 0
+            time.sleep(0.1)
+
+
+def _wait_open(path: Path) -> Any:
+    while not path.exists():
+        time.sleep(0.1)
+    return open(path, "rb")

@@ -1,0 +1,461 @@
+"""The launch file: which processes make up a robot, how they start, and what they read and write.
+
+A launch file is checked completely before anything starts — YAML syntax, unknown keys, missing modules or
+commands, duplicate names, dependency cycles, channels nobody writes — and every mistake is a ConfigError that
+names the file, the line and the key. The result is a typed, immutable ``LaunchConfig`` whose processes are in
+start order (dependencies first, otherwise file order).
+
+Example::
+
+    namespace: sim                  # the bus is /dev/shm/ballu.sim
+    channels: channels.yaml         # the channel table, relative to this file
+    clock: sim                      # time base of the nodes and of `up --duration`: sim | wall
+    processes:
+      controller:
+        module: ballu_rt.nodes.controller
+        rate_hz: 100
+        reads: [state]
+        writes: [servo_cmd]
+      sim_bridge:
+        module: ballu_rt.nodes.sim_bridge
+        after: [controller]
+        writes: [clock, state]
+        reads: [servo_cmd]
+        restart: {policy: on-failure, backoff_s: 0.5, max_restarts: 5, window_s: 60}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import os
+import re
+import shutil
+import string
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from ballu_rt.config import LocatedDict, LocatedList, load_yaml
+from ballu_rt.errors import ConfigError
+from ballu_rt.supervisor.restart_policy import Policy, RestartPolicy
+
+NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
+CLOCKS = ("wall", "sim")
+# Placeholders allowed in args, command and env values; filled in when the run starts.
+PLACEHOLDERS = frozenset({"run_dir", "namespace", "config_dir", "python", "name"})
+
+TOP_KEYS = frozenset({"namespace", "channels", "clock", "run_dir", "stop_timeout_s", "external_writers",
+                      "defaults", "processes", "after_stop", "description"})
+PROCESS_KEYS = frozenset({"module", "command", "args", "env", "after", "heartbeat", "ready_timeout_s",
+                          "rate_hz", "clock", "cpu_affinity", "rt_priority", "restart", "reads", "writes",
+                          "required", "stop_timeout_s", "watchdog_s", "description"})
+DEFAULT_KEYS = frozenset({"env", "clock", "restart", "stop_timeout_s", "ready_timeout_s", "watchdog_s"})
+RESTART_KEYS = frozenset({"policy", "backoff_s", "backoff_max_s", "max_restarts", "window_s",
+                          "reset_after_s"})
+AFTER_STOP_KEYS = frozenset({"module", "command", "args"})
+
+
+@dataclasses.dataclass(frozen=True)
+class Where:
+    """Where a process is defined, to point errors found later (at run time) at the file."""
+    path: str
+    line: int
+
+
+@dataclasses.dataclass(frozen=True)
+class ProcessSpec:
+    """One supervised process, as the launch file describes it."""
+
+    name: str
+    module: str | None              # run as `python -m module` ...
+    command: tuple[str, ...] | None  # ... or as this command
+    args: tuple[str, ...] = ()
+    env: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    after: tuple[str, ...] = ()       # started (and ready) before this one
+    heartbeat: bool = True            # publishes a heartbeat on the bus: ready when the first one arrives
+    ready_timeout_s: float = 30.0
+    rate_hz: float | None = None
+    clock: str = "wall"
+    cpu_affinity: tuple[int, ...] | None = None
+    rt_priority: int | None = None    # SCHED_FIFO priority 1..99, when permitted
+    restart: RestartPolicy = dataclasses.field(default_factory=RestartPolicy)
+    reads: tuple[str, ...] = ()
+    writes: tuple[str, ...] = ()
+    required: bool = False            # when it ends for good, the whole launch stops
+    stop_timeout_s: float = 3.0       # SIGTERM → SIGKILL grace
+    watchdog_s: float | None = None   # heartbeat older than this while running → killed and restarted
+    where: Where = Where("<config>", 0)
+
+    def argv(self, subst: Mapping[str, str]) -> list[str]:
+        """The command line, placeholders filled in."""
+        return _argv(self.module, self.command, self.args, subst)
+
+
+@dataclasses.dataclass(frozen=True)
+class AfterStop:
+    """A command run once every process is down (e.g. plots from the log)."""
+    module: str | None
+    command: tuple[str, ...] | None
+    args: tuple[str, ...]
+
+    def argv(self, subst: Mapping[str, str]) -> list[str]:
+        return _argv(self.module, self.command, self.args, subst)
+
+
+@dataclasses.dataclass(frozen=True)
+class LaunchConfig:
+    path: Path
+    namespace: str
+    channels_path: Path | None          # None: processes only, no bus
+    channel_names: tuple[str, ...]
+    clock: str
+    run_dir: str                        # relative to the working directory; a folder per run is made inside
+    stop_timeout_s: float
+    external_writers: tuple[str, ...]
+    processes: tuple[ProcessSpec, ...]  # in start order
+    after_stop: tuple[AfterStop, ...]
+
+    def process(self, name: str) -> ProcessSpec:
+        for p in self.processes:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+    @property
+    def names(self) -> list[str]:
+        return [p.name for p in self.processes]
+
+
+def fill(template: str, subst: Mapping[str, str]) -> str:
+    return template.format_map(dict(subst))
+
+
+def _argv(module: str | None, command: Sequence[str] | None, args: Sequence[str], subst: Mapping[str, str]
+          ) -> list[str]:
+    head = [sys.executable, "-m", module] if module else [fill(c, subst) for c in command or ()]
+    return head + [fill(a, subst) for a in args]
+
+
+def _check_placeholders(doc: LocatedDict | LocatedList, key: Any, value: str) -> None:
+    try:
+        fields = [f for _, f, _, _ in string.Formatter().parse(value) if f is not None]
+    except ValueError as err:
+        raise doc.error(key, f"bad placeholder in {value!r}: {err} (write {{{{ for a brace)") from None
+    for f in fields:
+        if f not in PLACEHOLDERS:
+            raise doc.error(key, f"unknown placeholder {{{f}}} in {value!r} "
+                                 f"(known: {', '.join('{' + p + '}' for p in sorted(PLACEHOLDERS))})")
+
+
+def _str_list(doc: LocatedDict, key: str, *, placeholders: bool = False, default: Sequence[str] = ()
+              ) -> tuple[str, ...]:
+    if key not in doc:
+        return tuple(default)
+    value = doc[key]
+    if isinstance(value, str) and key == "command":
+        value_list = value.split()
+        if not value_list:
+            raise doc.error(key, "empty command")
+        return tuple(value_list)
+    if not isinstance(value, LocatedList):
+        raise doc.error(key, f"expected a list, got {type(value).__name__} {value!r}")
+    out = []
+    for i, item in enumerate(value):
+        if isinstance(item, bool) or not isinstance(item, str | int | float):
+            raise value.error(i, f"expected a string, got {type(item).__name__} {item!r}")
+        item = str(item)
+        if placeholders:
+            _check_placeholders(value, i, item)
+        out.append(item)
+    return tuple(out)
+
+
+def _positive(doc: LocatedDict, key: str, default: Any, *, allow_zero: bool = False) -> Any:
+    value = doc.get_typed(key, float, default)
+    if value is not None and (value < 0 or (value == 0 and not allow_zero)):
+        raise doc.error(key, f"must be {'>= 0' if allow_zero else '> 0'}, got {value}")
+    return value
+
+
+def _parse_restart(doc: Any, where: LocatedDict, key: str, base: RestartPolicy) -> RestartPolicy:
+    if isinstance(doc, str):  # shorthand: `restart: always`
+        doc_policy = doc
+        try:
+            return dataclasses.replace(base, policy=Policy(doc_policy))
+        except ValueError:
+            raise where.error(key, f"unknown restart policy {doc!r} (expected one of: "
+                                   f"{', '.join(p.value for p in Policy)})") from None
+    if not isinstance(doc, LocatedDict):
+        raise where.error(key, "expected a mapping or a policy name")
+    doc.check_keys(RESTART_KEYS)
+    fields: dict[str, Any] = {}
+    if "policy" in doc:
+        try:
+            fields["policy"] = Policy(doc.get_typed("policy", str))
+        except ValueError:
+            raise doc.error("policy", f"unknown restart policy {doc['policy']!r} (expected one of: "
+                                      f"{', '.join(p.value for p in Policy)})") from None
+    for k in ("backoff_s", "backoff_max_s", "window_s", "reset_after_s"):
+        if k in doc:
+            fields[k] = _positive(doc, k, None, allow_zero=k == "backoff_s")
+    if "max_restarts" in doc:
+        n = doc.get_typed("max_restarts", int)
+        if n < 0:
+            raise doc.error("max_restarts", f"must be >= 0, got {n}")
+        fields["max_restarts"] = n
+    return dataclasses.replace(base, **fields)
+
+
+def _parse_env(doc: LocatedDict, key: str, base: Mapping[str, str]) -> dict[str, str]:
+    env = dict(base)
+    if key not in doc:
+        return env
+    value = doc[key]
+    if not isinstance(value, LocatedDict):
+        raise doc.error(key, "expected a mapping of variable: value")
+    for k, v in value.items():
+        if not isinstance(k, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", k):
+            raise value.error(k, f"not a valid environment variable name: {k!r}")
+        if isinstance(v, bool) or not isinstance(v, str | int | float):
+            raise value.error(k, f"expected a string, got {type(v).__name__} {v!r}")
+        _check_placeholders(value, k, str(v))
+        env[k] = str(v)
+    return env
+
+
+def _check_module(doc: LocatedDict, module: str) -> None:
+    try:
+        found = importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        found = False
+    if not found:
+        raise doc.error("module", f"no Python module named {module!r}")
+
+
+def _check_command(doc: LocatedDict, command: tuple[str, ...]) -> None:
+    exe = command[0]
+    if any(c in exe for c in "{}"):
+        return  # filled in at run time ({python}, {config_dir}/...): checked when spawned
+    if shutil.which(exe) is None:
+        raise doc.error("command", f"command not found: {exe!r} (not on PATH, or not executable)")
+
+
+def _parse_process(name: str, doc: Any, top: LocatedDict, defaults: dict[str, Any],
+                   channels: set[str] | None, top_clock: str) -> ProcessSpec:
+    procs: LocatedDict = top["processes"]
+    if not isinstance(doc, LocatedDict):
+        raise procs.error(name, "expected a mapping (module or command, args, ...)")
+    if not isinstance(name, str) or not NAME_RE.match(name):
+        raise procs.error(name, f"process name {name!r} must match {NAME_RE.pattern} "
+                                "(it names a log file and a heartbeat channel)")
+    doc.check_keys(PROCESS_KEYS)
+    if ("module" in doc) == ("command" in doc):
+        raise doc.error(None, f"process '{name}' needs exactly one of 'module' or 'command'")
+    module = command = None
+    if "module" in doc:
+        module = doc.get_typed("module", str)
+        _check_module(doc, module)
+    else:
+        command = _str_list(doc, "command", placeholders=True)
+        if not command:
+            raise doc.error("command", "empty command")
+        _check_command(doc, command)
+    clock = doc.get_typed("clock", str, defaults.get("clock", top_clock))
+    if clock not in CLOCKS:
+        raise doc.error("clock", f"unknown clock {clock!r} (expected one of: {', '.join(CLOCKS)})")
+    heartbeat = doc.get_typed("heartbeat", bool, module is not None)
+    if heartbeat and channels is None:
+        raise doc.error("heartbeat", "a heartbeat needs a bus: give the launch file a 'channels' table "
+                                     "(or set heartbeat: false)")
+    affinity = None
+    if "cpu_affinity" in doc:
+        value = doc["cpu_affinity"]
+        if not isinstance(value, LocatedList) or not value:
+            raise doc.error("cpu_affinity", "expected a non-empty list of CPU numbers")
+        ncpu = os.cpu_count() or 1
+        for i, cpu in enumerate(value):
+            if isinstance(cpu, bool) or not isinstance(cpu, int) or cpu < 0:
+                raise value.error(i, f"expected a CPU number >= 0, got {cpu!r}")
+            if cpu >= ncpu:
+                raise value.error(i, f"CPU {cpu} does not exist on this machine ({ncpu} CPUs: 0..{ncpu - 1})")
+        affinity = tuple(value)
+    rt_priority = doc.get_typed("rt_priority", int, None)
+    if rt_priority is not None and not 1 <= rt_priority <= 99:
+        raise doc.error("rt_priority", f"SCHED_FIFO priority must be in 1..99, got {rt_priority}")
+    rate = _positive(doc, "rate_hz", None)
+    restart = defaults["restart"]
+    if "restart" in doc:
+        restart = _parse_restart(doc["restart"], doc, "restart", restart)
+    reads = _str_list(doc, "reads")
+    writes = _str_list(doc, "writes")
+    if channels is not None:
+        for key, names in (("reads", reads), ("writes", writes)):
+            for i, ch in enumerate(names):
+                if ch not in channels:
+                    raise doc[key].error(i, f"no channel named {ch!r} in the channel table "
+                                            f"({', '.join(sorted(channels))})")
+    elif reads or writes:
+        raise doc.error("reads" if reads else "writes", "channels need a bus: give the launch file a "
+                                                        "'channels' table")
+    watchdog = _positive(doc, "watchdog_s", defaults.get("watchdog_s"))
+    if watchdog is not None and not heartbeat:
+        raise doc.error("watchdog_s", "a watchdog needs the process's heartbeat (heartbeat: true)")
+    return ProcessSpec(
+        name=name, module=module, command=command, args=_str_list(doc, "args", placeholders=True),
+        env=_parse_env(doc, "env", defaults["env"]), after=_str_list(doc, "after"), heartbeat=heartbeat,
+        ready_timeout_s=_positive(doc, "ready_timeout_s", defaults.get("ready_timeout_s", 30.0)),
+        rate_hz=rate, clock=clock, cpu_affinity=affinity, rt_priority=rt_priority, restart=restart,
+        reads=reads, writes=writes, required=doc.get_typed("required", bool, False),
+        stop_timeout_s=_positive(doc, "stop_timeout_s", defaults["stop_timeout_s"]),
+        watchdog_s=watchdog, where=Where(doc.path, procs.key_lines.get(name, doc.line)))
+
+
+def _start_order(procs: LocatedDict, specs: dict[str, ProcessSpec]) -> list[ProcessSpec]:
+    """Dependencies first, otherwise file order; a cycle or an unknown name is an error at its 'after' key."""
+    for spec in specs.values():
+        for i, dep in enumerate(spec.after):
+            if dep not in specs:
+                raise procs[spec.name]["after"].error(i, f"unknown process {dep!r} "
+                                                         f"(known: {', '.join(specs)})")
+            if dep == spec.name:
+                raise procs[spec.name]["after"].error(i, "a process cannot start after itself")
+    order: list[ProcessSpec] = []
+    state: dict[str, int] = {}  # 1 = on the current path, 2 = done
+
+    def visit(name: str, path: list[str]) -> None:
+        if state.get(name) == 2:
+            return
+        if state.get(name) == 1:
+            cycle = [*path[path.index(name):], name]
+            raise procs[name].error("after", f"dependency cycle: {' -> '.join(cycle)}")
+        state[name] = 1
+        for dep in specs[name].after:
+            visit(dep, [*path, name])
+        state[name] = 2
+        order.append(specs[name])
+
+    for name in specs:
+        visit(name, [])
+    return order
+
+
+def _channel_names(path: Path, doc: LocatedDict) -> set[str]:
+    """The channel names of the table (the bus validates the table in full when it loads it)."""
+    table = load_yaml(path)
+    if not isinstance(table, LocatedDict) or not isinstance(table.get("channels"), LocatedDict):
+        raise ConfigError("expected a mapping with a 'channels' table", path=str(path), line=1)
+    try:  # the bus's own validation: dtypes, kinds, capacities, with file/line/key
+        from ballu_rt.bus import ChannelTable
+    except ImportError:
+        pass
+    else:
+        ChannelTable.load(str(path))
+    return set(table["channels"])
+
+
+def load_launch(path: str | Path) -> LaunchConfig:
+    """Parse and validate a launch file; raises ConfigError (file, line, key) on the first mistake."""
+    path = Path(path)
+    doc = load_yaml(path)
+    if not isinstance(doc, LocatedDict):
+        raise ConfigError("a launch file is a mapping (namespace, channels, processes, ...)", path=str(path),
+                          line=1)
+    doc.check_keys(TOP_KEYS, required={"namespace", "processes"})
+    namespace = doc.get_typed("namespace", str)
+    if not NAME_RE.match(namespace):
+        raise doc.error("namespace", f"namespace {namespace!r} must match {NAME_RE.pattern}")
+    config_dir = path.resolve().parent
+    channels_path = None
+    channels: set[str] | None = None
+    if "channels" in doc:
+        channels_path = (config_dir / doc.get_typed("channels", str)).resolve()
+        if not channels_path.is_file():
+            raise doc.error("channels", f"channel table not found: {channels_path}")
+        channels = _channel_names(channels_path, doc)
+    clock = doc.get_typed("clock", str, "wall")
+    if clock not in CLOCKS:
+        raise doc.error("clock", f"unknown clock {clock!r} (expected one of: {', '.join(CLOCKS)})")
+    if clock == "sim" and (channels is None or "clock" not in channels):
+        raise doc.error("clock", "clock: sim needs a 'clock' channel in the channel table")
+
+    defaults: dict[str, Any] = {"env": {}, "restart": RestartPolicy(), "stop_timeout_s": 3.0}
+    if "defaults" in doc:
+        d = doc["defaults"]
+        if not isinstance(d, LocatedDict):
+            raise doc.error("defaults", "expected a mapping")
+        d.check_keys(DEFAULT_KEYS)
+        defaults["env"] = _parse_env(d, "env", {})
+        if "restart" in d:
+            defaults["restart"] = _parse_restart(d["restart"], d, "restart", RestartPolicy())
+        defaults["stop_timeout_s"] = _positive(d, "stop_timeout_s", 3.0)
+        for k in ("ready_timeout_s", "watchdog_s"):
+            if k in d:
+                defaults[k] = _positive(d, k, None)
+        if "clock" in d:
+            defaults["clock"] = d.get_typed("clock", str)
+            if defaults["clock"] not in CLOCKS:
+                raise d.error("clock", f"unknown clock {defaults['clock']!r} (expected one of: "
+                                       f"{', '.join(CLOCKS)})")
+
+    procs = doc["processes"]
+    if not isinstance(procs, LocatedDict) or not procs:
+        raise doc.error("processes", "expected a non-empty mapping of process name: description")
+    specs = {name: _parse_process(name, spec, doc, defaults, channels, clock) for name, spec in procs.items()}
+
+    external = _str_list(doc, "external_writers")
+    if channels is not None:
+        for i, ch in enumerate(external):
+            if ch not in channels:
+                raise doc["external_writers"].error(i, f"no channel named {ch!r} in the channel table")
+    writer_of: dict[str, str] = {}
+    for spec in specs.values():
+        for i, ch in enumerate(spec.writes):
+            if ch in writer_of:
+                raise procs[spec.name]["writes"].error(
+                    i, f"channel {ch!r} is already written by process '{writer_of[ch]}' "
+                       "(one writer per channel)")
+            if ch in external:
+                raise procs[spec.name]["writes"].error(i, f"channel {ch!r} is listed in external_writers")
+            writer_of[ch] = spec.name
+    for spec in specs.values():
+        for i, ch in enumerate(spec.reads):
+            if ch not in writer_of and ch not in external:
+                raise procs[spec.name]["reads"].error(
+                    i, f"channel {ch!r} is read by '{spec.name}' but no process writes it "
+                       "(add it to a process's 'writes', or to 'external_writers' if it comes from outside)")
+    if clock == "sim" and "clock" not in writer_of and "clock" not in external:
+        raise doc.error("clock", "clock: sim but no process writes the 'clock' channel")
+    if channels is not None:
+        from ballu_rt.node.heartbeat import heartbeat_channel
+        for name in specs:
+            if heartbeat_channel(name) in channels:
+                raise procs.error(name, f"channel table already has a channel {heartbeat_channel(name)!r}, "
+                                        "which the supervisor creates for this process's heartbeat")
+
+    after_stop = []
+    if "after_stop" in doc:
+        seq = doc["after_stop"]
+        if not isinstance(seq, LocatedList):
+            raise doc.error("after_stop", "expected a list of {module|command, args}")
+        for i, item in enumerate(seq):
+            if not isinstance(item, LocatedDict):
+                raise seq.error(i, "expected a mapping {module|command, args}")
+            item.check_keys(AFTER_STOP_KEYS)
+            if ("module" in item) == ("command" in item):
+                raise seq.error(i, "needs exactly one of 'module' or 'command'")
+            module = item.get_typed("module", str, None)
+            if module is not None:
+                _check_module(item, module)
+            command = _str_list(item, "command", placeholders=True) if "command" in item else None
+            if command is not None:
+                _check_command(item, command)
+            after_stop.append(AfterStop(module, command, _str_list(item, "args", placeholders=True)))
+
+    return LaunchConfig(
+        path=path.resolve(), namespace=namespace, channels_path=channels_path,
+        channel_names=tuple(sorted(channels or ())), clock=clock,
+        run_dir=doc.get_typed("run_dir", str, f"out/{namespace}"),
+        stop_timeout_s=_positive(doc, "stop_timeout_s", 5.0), external_writers=external,
+        processes=tuple(_start_order(procs, specs)), after_stop=tuple(after_stop))

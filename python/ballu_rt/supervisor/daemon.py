@@ -1,0 +1,469 @@
+"""The supervisor: owns the bus of a namespace and every process of a launch file, from `up` to cleanup.
+
+One thread, one event loop: a selector over the control socket, its connections and a self-pipe that turns
+signals (SIGCHLD, SIGTERM, SIGINT) into wake-ups. Each turn reaps children, applies restart policies, starts
+processes whose dependencies are ready, checks heartbeats (readiness, watchdog) and the run's duration.
+
+Stopping is orderly: processes get SIGTERM one after the other in reverse start order (the simulator before
+the controller before the logger, so the log holds everything), SIGKILL after their ``stop_timeout_s``; then
+the bus segment is removed, the ``after_stop`` commands run (plots from the log) and the namespace is
+released.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime
+import logging
+import os
+import selectors
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from ballu_rt.errors import BalluError
+from ballu_rt.node import heartbeat as hb
+from ballu_rt.supervisor import paths
+from ballu_rt.supervisor.config import LaunchConfig
+from ballu_rt.supervisor.control_socket import Connection, ControlServer
+from ballu_rt.supervisor.lock import ChildrenFile, NamespaceLock
+from ballu_rt.supervisor.process import State, SupervisedProcess
+
+log = logging.getLogger("ballu_rt.supervisor")
+
+MAX_SLEEP_S = 0.05   # the loop looks at heartbeats, deadlines and the clock at least this often
+
+
+class RunBus:
+    """The supervisor's use of the bus: create it, a heartbeat channel per node; read heartbeats, clock."""
+
+    def __init__(self, cfg: LaunchConfig, namespace: str) -> None:
+        from ballu_rt.bus import Bus, BusError
+
+        self.namespace = namespace
+        self.table = build_channel_table(cfg)
+        segment = paths.bus_segment_path(namespace)
+        if segment.exists():
+            # We hold the namespace lock, so no supervisor owns this segment: a previous one was killed.
+            log.warning("bus segment %s exists, left by a supervisor that did not stop cleanly: replacing it",
+                        segment)
+        try:
+            self.bus = Bus.create(namespace, self.table, replace_stale=True)
+        except BusError as err:
+            raise BalluError(f"cannot create the bus of namespace '{namespace}': {err}") from None
+        self._heartbeats = {name: self.bus.reader(hb.heartbeat_channel(name)) for name in cfg.names
+                            if cfg.process(name).heartbeat}
+        self._clock = self.bus.reader("clock") if "clock" in cfg.channel_names else None
+
+    def heartbeat(self, name: str) -> Any | None:
+        """The latest heartbeat sample of a node (record, seq, t_ns), or None."""
+        reader = self._heartbeats.get(name)
+        return reader.read() if reader is not None else None
+
+    def sim_time_s(self) -> float | None:
+        if self._clock is None:
+            return None
+        sample = self._clock.read()
+        return None if sample is None else float(sample.record["sim_time_ns"]) * 1e-9
+
+    def remove(self) -> None:
+        from ballu_rt.bus import Bus
+
+        self._heartbeats.clear()
+        self._clock = None
+        del self.bus
+        Bus.remove(self.namespace)
+
+
+def build_channel_table(cfg: LaunchConfig) -> Any:
+    """The launch file's channel table plus one heartbeat channel per node."""
+    from ballu_rt.bus import ChannelTable
+    from ballu_rt.config import load_yaml
+
+    assert cfg.channels_path is not None
+    doc = _plain(load_yaml(cfg.channels_path))
+    for spec in cfg.processes:
+        if spec.heartbeat:
+            doc["channels"][hb.heartbeat_channel(spec.name)] = hb.heartbeat_channel_spec()
+    return ChannelTable.from_dict(doc, source=f"{cfg.channels_path} + heartbeats of {cfg.path.name}")
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_plain(v) for v in value]
+    return value
+
+
+def make_run_dir(cfg: LaunchConfig, run_dir: str | Path | None) -> Path:
+    """``--run-dir`` as given, else a fresh ``<config run_dir>/<timestamp>`` with a ``latest`` symlink."""
+    if run_dir is not None:
+        path = Path(run_dir).resolve()
+        path.mkdir(parents=True, exist_ok=True)
+        return path
+    base = Path(cfg.run_dir).resolve()
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    path = base / stamp
+    n = 1
+    while path.exists():
+        n += 1
+        path = base / f"{stamp}-{n}"
+    path.mkdir(parents=True)
+    latest = base / "latest"
+    with contextlib.suppress(OSError):
+        if latest.is_symlink() or latest.exists():
+            latest.unlink()
+        latest.symlink_to(path.name)
+    return path
+
+
+class Supervisor:
+    def __init__(self, cfg: LaunchConfig, *, namespace: str | None = None, run_dir: str | Path | None = None,
+                 duration_s: float | None = None, progress: bool = True) -> None:
+        self.cfg = cfg
+        self.namespace = namespace or cfg.namespace
+        self.duration_s = duration_s
+        self.progress = progress
+        self._run_dir_arg = run_dir
+        self.run_dir: Path | None = None
+        self.procs: list[SupervisedProcess] = []
+        self.bus: RunBus | None = None
+        self.stopping = False
+        self.stop_reason = ""
+        self._stop_waiters: list[Connection] = []
+        self._signal_r = self._signal_w = -1
+        self.selector = selectors.DefaultSelector()
+        self.started_wall_s = 0.0
+        self.exit_code = 0
+
+    # -- lifecycle ------------------------------------------------------------------------------------------
+    def run(self) -> int:
+        """Run until stopped (control socket, SIGTERM/SIGINT, duration, a required process ending)."""
+        lock = NamespaceLock(self.namespace)
+        self.run_dir = make_run_dir(self.cfg, self._run_dir_arg)
+        lock.acquire({"config": str(self.cfg.path), "run_dir": str(self.run_dir)})
+        file_handler = logging.FileHandler(self.run_dir / "supervisor.log")
+        file_handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+        log.addHandler(file_handler)
+        children = ChildrenFile(self.namespace)
+        server = None
+        try:
+            for leftover in children.kill_leftovers():
+                log.warning("killed %s, left running by a supervisor that did not stop cleanly", leftover)
+            if self.cfg.channels_path is not None:
+                self.bus = RunBus(self.cfg, self.namespace)
+            self._install_signals()
+            server = ControlServer(paths.socket_path(self.namespace), self.selector, self._handle)
+            self._children = children
+            self.procs = [SupervisedProcess(spec, self.run_dir / "proc", self._child_env(spec),
+                                            self._subst(spec.name)) for spec in self.cfg.processes]
+            log.info("namespace '%s' up: %d processes, run dir %s", self.namespace, len(self.procs),
+                     self.run_dir)
+            self.started_wall_s = time.monotonic()
+            self._loop()
+        finally:
+            try:
+                self._stop_all_now()
+                if self.bus is not None:
+                    self.bus.remove()
+                    self.bus = None
+                children.remove()
+                for conn in self._stop_waiters:
+                    conn.send({"ok": True, "stopped": True})
+                self._run_after_stop()
+            finally:
+                if server is not None:
+                    server.close()
+                self._restore_signals()
+                for p in self.procs:
+                    p.close()
+                lock.release()
+                log.info("namespace '%s' down%s", self.namespace,
+                         f" ({self.stop_reason})" if self.stop_reason else "")
+                log.removeHandler(file_handler)
+                file_handler.close()
+        return self.exit_code
+
+    def _subst(self, name: str) -> dict[str, str]:
+        assert self.run_dir is not None
+        return {"run_dir": str(self.run_dir), "namespace": self.namespace,
+                "config_dir": str(self.cfg.path.parent), "python": sys.executable, "name": name}
+
+    def _child_env(self, spec: Any) -> dict[str, str]:
+        env = {"BALLU_BUS": self.namespace, "BALLU_NODE": spec.name, "BALLU_RUN_DIR": str(self.run_dir),
+               "BALLU_CLOCK": spec.clock, "BALLU_READS": ",".join(spec.reads),
+               "BALLU_WRITES": ",".join(spec.writes), "PYTHONUNBUFFERED": "1"}
+        if spec.rate_hz is not None:
+            env["BALLU_RATE_HZ"] = repr(spec.rate_hz)
+        return env
+
+    def request_stop(self, reason: str) -> None:
+        if not self.stopping:
+            log.info("stopping: %s", reason)
+            self.stopping = True
+            self.stop_reason = reason
+
+    # -- signals --------------------------------------------------------------------------------------------
+    def _install_signals(self) -> None:
+        self._signal_r, self._signal_w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
+        self._old_wakeup = signal.set_wakeup_fd(self._signal_w, warn_on_full_buffer=False)
+        self._old_handlers = {}
+        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            self._old_handlers[sig] = signal.signal(sig, self._on_stop_signal)
+        self._old_handlers[signal.SIGCHLD] = signal.signal(signal.SIGCHLD, lambda *_: None)
+        self.selector.register(self._signal_r, selectors.EVENT_READ, self._drain_signals)
+
+    def _on_stop_signal(self, signum: int, _frame: Any) -> None:
+        self.request_stop(f"received {signal.Signals(signum).name}")
+
+    def _drain_signals(self) -> None:
+        with contextlib.suppress(BlockingIOError):
+            while os.read(self._signal_r, 512):
+                pass
+
+    def _restore_signals(self) -> None:
+        if self._signal_r < 0:
+            return
+        for sig, handler in self._old_handlers.items():
+            signal.signal(sig, handler)
+        signal.set_wakeup_fd(self._old_wakeup)
+        with contextlib.suppress(KeyError, ValueError):
+            self.selector.unregister(self._signal_r)
+        os.close(self._signal_r)
+        os.close(self._signal_w)
+        self._signal_r = self._signal_w = -1
+
+    # -- the loop -------------------------------------------------------------------------------------------
+    def _loop(self) -> None:
+        bar = self._progress_bar()
+        try:
+            while True:
+                now = time.monotonic()
+                changed = self._reap(now)
+                if not self.stopping:
+                    changed |= self._start_ready(now)
+                    self._check_heartbeats(now)
+                    self._check_duration(bar)
+                    self._check_finished()
+                else:
+                    if self._step_stop(now):
+                        break
+                if changed:
+                    self._children.write({p.name: p.pid for p in self.procs if p.pid is not None})
+                for key, _ in self.selector.select(self._sleep_s(time.monotonic())):
+                    key.data()
+        finally:
+            if bar is not None:
+                bar.close()
+
+    def _sleep_s(self, now: float) -> float:
+        deadlines = [p.next_start_s for p in self.procs
+                     if p.state == State.BACKOFF and p.next_start_s is not None]
+        if not deadlines:
+            return MAX_SLEEP_S
+        return max(0.0, min(MAX_SLEEP_S, min(deadlines) - now))
+
+    def _reap(self, now: float) -> bool:
+        changed = False
+        for p in self.procs:
+            if p.poll(now):
+                changed = True
+                if p.spec.required and p.state in (State.EXITED, State.FAILED) and not self.stopping:
+                    if p.state == State.FAILED or (p.last_exit or 0) != 0:
+                        self.exit_code = 1
+                    self.request_stop(f"required process '{p.name}' ended: {p.reason}")
+                if p.state == State.FAILED:
+                    self.exit_code = 1
+        return changed
+
+    def _dependency_ok(self, p: SupervisedProcess) -> bool:
+        by_name = {q.name: q for q in self.procs}
+        return all(by_name[d].state == State.RUNNING or (by_name[d].state == State.EXITED and
+                                                           by_name[d].last_exit == 0) for d in p.spec.after)
+
+    def _start_ready(self, now: float) -> bool:
+        changed = False
+        for p in self.procs:
+            if p.state == State.PENDING and self._dependency_ok(p):
+                p.spawn(now)
+                changed = True
+            elif p.state == State.PENDING:
+                waiting = [d for d in p.spec.after if self._by_name(d).state != State.RUNNING]
+                p.reason = f"waiting for {', '.join(waiting)}"
+            elif p.state == State.BACKOFF and p.next_start_s is not None and now >= p.next_start_s:
+                p.spawn(now)
+                changed = True
+        return changed
+
+    def _by_name(self, name: str) -> SupervisedProcess:
+        for p in self.procs:
+            if p.name == name:
+                return p
+        raise BalluError(f"unknown process '{name}' (known: {', '.join(q.name for q in self.procs)})")
+
+    def _check_heartbeats(self, now: float) -> None:
+        if self.bus is None:
+            return
+        now_ns = time.monotonic_ns()
+        for p in self.procs:
+            if not p.spec.heartbeat or not p.state.alive or p.state == State.STOPPING:
+                continue
+            sample = self.bus.heartbeat(p.name)
+            fresh = sample is not None and int(sample.record["pid"]) == p.pid
+            if p.state == State.STARTING:
+                if fresh:
+                    p.mark_ready(now)
+                    log.info("%s: running (first heartbeat after %.2f s)", p.name, now - p.started_at_s)
+                elif now - p.started_at_s > p.spec.ready_timeout_s:
+                    p.fail(now, f"no heartbeat within ready_timeout_s = {p.spec.ready_timeout_s:g} s")
+            elif p.state == State.RUNNING and p.spec.watchdog_s is not None and fresh:
+                age_s = (now_ns - sample.t_ns) * 1e-9
+                if age_s > p.spec.watchdog_s:
+                    p.fail(now, f"heartbeat {age_s:.2f} s old (watchdog_s = {p.spec.watchdog_s:g} s)")
+
+    def _progress_bar(self) -> Any:
+        if self.duration_s is None or not self.progress:
+            return None
+        from tqdm import tqdm
+
+        unit = "sim s" if self.cfg.clock == "sim" else "s"
+        return tqdm(total=self.duration_s, unit=unit, desc=f"{self.namespace}", file=sys.stderr,
+                    bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} " + unit
+                               + " [{elapsed}]",
+                    mininterval=0.5 if sys.stderr.isatty() else 5.0)
+
+    def _elapsed_s(self) -> float:
+        if self.cfg.clock == "sim" and self.bus is not None:
+            return self.bus.sim_time_s() or 0.0
+        return time.monotonic() - self.started_wall_s
+
+    def _check_duration(self, bar: Any) -> None:
+        if self.duration_s is None:
+            return
+        elapsed = self._elapsed_s()
+        if bar is not None:
+            bar.update(min(elapsed, self.duration_s) - bar.n)  # update() honours tqdm's mininterval
+        if elapsed >= self.duration_s:
+            clock = "simulated" if self.cfg.clock == "sim" else "wall"
+            self.request_stop(f"ran for {self.duration_s:g} {clock} seconds")
+
+    def _check_finished(self) -> None:
+        if self.procs and all(p.state.final for p in self.procs):
+            self.request_stop("every process has ended")
+
+    # -- stopping -------------------------------------------------------------------------------------------
+    def _step_stop(self, now: float) -> bool:
+        """One step of the orderly stop; True when every process is down."""
+        for p in self.procs:
+            if p.state in (State.PENDING, State.BACKOFF):
+                p.request_stop(now)
+        if any(p.state == State.STOPPING for p in self.procs):
+            return False  # one at a time, in reverse start order
+        for p in reversed(self.procs):
+            if p.state.alive:
+                p.request_stop(now)
+                return False
+        return True
+
+    def _stop_all_now(self) -> None:
+        """Last resort (an exception in the loop): SIGTERM everyone, wait, SIGKILL stragglers."""
+        alive = [p for p in self.procs if p.popen is not None and p.popen.returncode is None]
+        if not alive:
+            return
+        now = time.monotonic()
+        for p in reversed(alive):
+            p.request_stop(now)
+        deadline = now + max(p.spec.stop_timeout_s for p in alive)
+        while time.monotonic() < deadline and any(p.popen.poll() is None for p in alive):  # type: ignore[union-attr]
+            time.sleep(0.01)
+        for p in alive:
+            p.signal(signal.SIGKILL)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.popen.wait(timeout=2.0)  # type: ignore[union-attr]
+            p.poll(time.monotonic())
+
+    def _run_after_stop(self) -> None:
+        if not self.cfg.after_stop or self.run_dir is None:
+            return
+        log_path = self.run_dir / "proc" / "after_stop.log"
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        with open(log_path, "ab") as out:
+            for step in self.cfg.after_stop:
+                argv = step.argv(self._subst("after_stop"))
+                log.info("after stop: %s", " ".join(argv))
+                try:
+                    code = subprocess.call(argv, stdout=out, stderr=subprocess.STDOUT,
+                                           stdin=subprocess.DEVNULL)
+                except OSError as err:
+                    log.error("after stop: cannot run %s: %s", argv[0], err)
+                    self.exit_code = self.exit_code or 1
+                    continue
+                if code != 0:
+                    log.error("after stop: %s exited with code %d (see %s)", " ".join(argv), code, log_path)
+                    self.exit_code = self.exit_code or 1
+
+    # -- control socket -------------------------------------------------------------------------------------
+    def _handle(self, request: dict[str, Any], conn: Connection) -> dict[str, Any] | None:
+        cmd = request["cmd"]
+        if cmd == "status":
+            return {"ok": True, **self.status()}
+        if cmd == "stop":
+            self._stop_waiters.append(conn)
+            self.request_stop("`ballu-rt stop`")
+            return {"ok": True, "stopping": True}
+        if cmd in ("restart", "logs"):
+            name = request.get("name")
+            if not isinstance(name, str):
+                return {"ok": False, "error": f"'{cmd}' needs a process name"}
+            p = self._by_name(name)
+            if cmd == "logs":
+                return {"ok": True, "path": str(p.log_path), "state": p.state.value}
+            return self._restart(p)
+        return {"ok": False, "error": f"unknown command {cmd!r} (status, stop, restart, logs)"}
+
+    def _restart(self, p: SupervisedProcess) -> dict[str, Any]:
+        if self.stopping:
+            return {"ok": False, "error": "the supervisor is stopping"}
+        now = time.monotonic()
+        if p.state.alive:
+            p.manual_restart = True
+            p.request_stop(now)
+        elif p.state == State.PENDING:
+            return {"ok": False, "error": f"'{p.name}' has not started yet ({p.reason})"}
+        else:  # backoff, exited, failed, stopped: start again with a fresh start limit
+            p.tracker = type(p.tracker)(p.spec.restart)
+            p.state, p.next_start_s, p.reason = State.BACKOFF, now, "restart requested"
+        log.info("%s: restart requested", p.name)
+        return {"ok": True}
+
+    def status(self) -> dict[str, Any]:
+        now = time.monotonic()
+        now_ns = time.monotonic_ns()
+        rows = []
+        for p in self.procs:
+            row: dict[str, Any] = {
+                "name": p.name, "pid": p.pid, "state": p.state.value, "reason": p.reason,
+                "restarts": p.tracker.total, "starts": p.starts, "last_exit": p.last_exit,
+                "uptime_s": (now - p.started_at_s) if p.state.alive else None,
+                "rate_hz": None, "target_rate_hz": p.spec.rate_hz, "overruns": None, "jitter_p99_us": None,
+                "heartbeat_age_s": None, "sim_time_s": None, "log": str(p.log_path),
+            }
+            sample = self.bus.heartbeat(p.name) if self.bus is not None and p.spec.heartbeat else None
+            if sample is not None and p.pid is not None and int(sample.record["pid"]) == p.pid:
+                rec = sample.record
+                row.update(rate_hz=float(rec["rate_hz"]), overruns=int(rec["overruns"]),
+                           jitter_p99_us=float(rec["jitter_p99_us"]),
+                           heartbeat_age_s=(now_ns - int(sample.t_ns)) * 1e-9,
+                           target_rate_hz=float(rec["target_rate_hz"]) or p.spec.rate_hz,
+                           sim_time_s=(float(rec["sim_time_ns"]) * 1e-9 if int(rec["sim_time_ns"]) >= 0
+                                       else None))
+            rows.append(row)
+        return {"namespace": self.namespace, "config": str(self.cfg.path), "run_dir": str(self.run_dir),
+                "pid": os.getpid(), "stopping": self.stopping, "uptime_s": now - self.started_wall_s,
+                "clock": self.cfg.clock,
+                "sim_time_s": self.bus.sim_time_s() if self.bus is not None else None,
+                "processes": rows}
