@@ -1,0 +1,114 @@
+# BALLU2 — every physical parameter of the robot, once.
+#
+# Units are in the key names (SI, except where the source's catalogue unit is kept and converted in ONE place,
+# ballu_rt/robot/units.py: gf = gram-force, nmm_per_deg = N·mm/deg). Angles are in degrees (`_deg`); the loader
+# exposes radians as properties. Paired parts (hips, femurs, knees, tibias, feet, servos, tendons) give the value
+# of ONE of the two.
+# Sources: "Table 2.1" etc. refer to seed/ballu-dissertation.md; "notes" to notes/modeling.md; "estimated: why"
+# marks a value the dissertation does not give.
+# Loaded by ballu_rt.robot.load_robot("ballu2"); per-run changes go through Robot.with_overrides(), never here.
+
+name: ballu2
+description: BALLU2 (Raspberry Pi Zero W, Dymond D47 servos, neck joint between balloons and pelvis)
+
+environment:
+  gravity_m_per_s2: 9.80665          # standard gravity; also the gram-force definition, so "gf on the scale" is exact
+  air_density_kg_per_m3: 1.204       # dry air at 20 °C, sea level (notes: MuJoCo fluid option)
+  air_viscosity_pa_s: 1.8e-5         # dynamic viscosity of air at 20 °C (notes)
+
+pelvis:
+  mass_kg: 0.0312                    # Table 2.1 m_p: pelvis link with electronics
+  length_m: 0.163                    # Table 2.1 l_pelvis; A.2 puts the hips at y = ±l_pelvis/2
+  box_size_m: [0.04, 0.163, 0.05]    # estimated: x/y/z extent of tube + Pi Zero W housing (Fig. 2.3), for inertia
+
+balloons:
+  count: 6                           # notes: Table 2.1 closes only with six (195 − 6·19.8 = 76.2 gf); §2.2.2: 2–6 used
+  mass_each_kg: 0.0198               # Table 2.1 m_balloon: single balloon
+  buoyancy_gf: 195.0                 # Table 2.1 F_B: buoyancy of the whole balloon set (weight of displaced air)
+  center_height_above_pelvis_m: 0.2  # estimated: effective point where buoyancy, balloon weight and drag act.
+                                     # notes: the prototype walked with ≤ 0.2 m; the geometric centre of a sphere of
+                                     # the displaced volume (d ≈ 0.68 m) would be ≥ 0.34 m up — a tuning value
+  added_mass_coefficient: 0.5        # sphere potential flow: m_A = 0.5·ρ_air·V (notes: ≈ half the robot's mass)
+
+neck:                                # §2.2.3: BALLU2's balloon tube slides into pelvis slots = a free pitch joint
+  enabled: true
+  range_deg: [-60.0, 60.0]           # estimated: the tube slots allow large pitch; never reached while walking
+  damping_nms_per_rad: 1.0e-4        # estimated: carbon tube sliding in printed slots, lightly damped
+
+hips:
+  mass_kg: 0.0022                    # Table 2.1 m_hp: hip joint (3D-printed part with a bearing, §2.2.5)
+  range_deg: [-90.0, 90.0]           # estimated: passive bearing without stop (§2.2.5); ±90° is never reached
+  damping_nms_per_rad: 1.0e-4        # estimated: ball bearing, ≈ 0.1 % of the leg pendulum's critical damping
+
+femurs:
+  mass_kg: 0.0090                    # Table 2.1 m_fm
+  length_m: 0.370                    # Table 2.1 l_femur (hip to knee)
+  com_from_knee_m: 0.185             # Table 2.1 l_fm: knee to the femur's centre
+  tube_width_m: 0.006                # estimated: square carbon fibre tube (§2.2.4), for inertia and visuals
+
+knees:
+  mass_kg: 0.0061                    # Table 2.1 m_k (upper + lower knee parts)
+  upper_mass_fraction: 0.5           # estimated: Table B.1 splits m_k into upper (femur) and lower (tibia) parts
+                                     # without numbers; Fig. 2.8 shows two similar printed halves
+  range_deg: [0.0, 100.0]            # notes: knee range about 0–100° (0 = straight leg, positive = bent)
+  damping_nms_per_rad: 1.0e-3        # estimated: ≈ 10 % of the critical damping of tibia + foot on the knee spring
+  spring_stiffness_nmm_per_deg: 0.1409  # §2.2.6: "a torsion spring with 0.1409 N mm/deg". Interpretation: this is the
+                                        # knee's κ of (2.5), the quantity the design inequalities choose
+  spring_preload_at_straight_knee_deg: 45.0  # §2.2.6 "with 135°", read as the catalogue FREE angle between the spring
+                                             # legs: at a straight knee the legs are 180° apart, deflection
+                                             # 180 − 135 = 45° = θ0 of (2.5) (notes; one public BALLU sim does the same).
+                                             # Reading 135° as the deflection makes (2.2) fail: see `ballu-rt model check`
+
+tibias:
+  mass_kg: 0.0092                    # Table 2.1 m_tb
+  length_m: 0.385                    # Table 2.1 l_tibia (knee to the foot's contact tip; A.2 uses it for the foot)
+  com_from_knee_m: 0.1925            # Table 2.1 l_tb: knee to the tibia's centre
+  tube_width_m: 0.006                # estimated: as the femur
+
+feet:
+  mass_kg: 0.0235                    # Table 2.1 m_ft: foot with battery, PowerBoost 1000 and servo (§2.2.7)
+                                     # (§4.6.2.1 quotes 24.2 g for its +16.5 % experiment; Table 2.1 wins)
+  com_from_knee_m: 0.370             # Table 2.1 l_ft: knee to the foot's centre
+  box_size_m: [0.05, 0.03, 0.06]     # estimated: x/y/z of the foot housing (Fig. 2.11), for inertia and visuals
+
+tendons:                             # the four-bar of Fig. 2.7 / A.1: tibia (r_t), servo arm (r_m), tendon (r_s), femur (r_f)
+  femur_attachment_from_knee_m: 0.030  # r_f, estimated: a public BALLU model ties the tendon 0.340 m from the hip on
+                                       # the 0.370 m femur; A.1 puts it on the femur axis (θ_k = π − θ_2)
+  servo_axis_from_knee_m: 0.350      # r_t, estimated: servo inside the foot housing, a little above the foot's centre
+  knee_angle_at_relaxed_servo_deg: 27.35  # estimated: §2.2.6 "the initial knee joint angle and the length of the
+                                          # tendon wire can be adjusted with a bolt"; 27.35° is the initial knee angle
+                                          # of a public BALLU simulation (notes). Sets the tendon length (derived).
+
+servos:                              # Dymond D47 (§2.2.7); the dissertation gives no servo numbers
+  speed_rad_per_s: 10.5              # estimated: D47 class ≈ 0.10 s/60° at 4.8 V; notes: 10.5 rad/s walks, >20 fails
+  stall_torque_nm: 0.078             # estimated: D47 class ≈ 0.8 kgf·cm at 4.8 V
+  position_gain_nm_per_rad: 0.45     # estimated: a hobby servo saturates at stall torque for errors ≥ ≈ 10°
+  armature_kg_m2: 3.0e-4             # estimated: reflected rotor inertia (notes: kept tendon overshoot < 0.1 mm)
+  arm_length_m: 0.016                # r_m, estimated: a public BALLU model's motor-arm tie point (16 mm)
+  range_deg: [0.0, 180.0]            # θ_m of A.1 (θ_m = π − θ_4); 0 = arm points to the knee = tendon longest
+  relaxed_command_deg: 0.0           # binary command "straight": knee at tendons.knee_angle_at_relaxed_servo_deg
+  bent_command_deg: 80.0             # binary command "bent": knee ≈ 66° by the four-bar (notes: 60–75° walks)
+
+drag:                                # §2.3.3.2: one force along heading X, F = −C_x(pitch, yaw)·v_x
+  linear_coefficient_ns_per_m: 0.2   # estimated: notes: C = 0.2 gives a mean drag ≈ 5.5 % of the 55 gf net weight
+                                     # while walking, as §3.1.2 reports (0.2–0.5 span 5–7.5 %)
+  pitch_yaw_table: drag_pitch_yaw.csv  # C_x(pitch, yaw)/C_x(0, 0) over the CFD domain of §2.3.3.2; provenance inside
+  lateral_coefficient_ns_per_m: 0.0  # §2.3.3.2: Y and Z forces are 7–1000× smaller than X and are left out
+  vertical_coefficient_ns_per_m: 0.0 # (kept as knobs for sensitivity studies)
+
+contact:
+  foot_radius_m: 0.005               # estimated: cone-shaped rubber tip = point-like contact (§2.2.7), 5 mm sphere
+  friction: 0.9                      # notes: public BALLU sims use 0.9 (rubber on floor)
+  torsional_friction_m: 0.002        # estimated: ≈ half the rubber tip's contact patch; notes: reduces the 3D veer
+
+calibration:
+  net_normal_weight_gf: 55.0         # §2.2.2 / §2.3.3.1: weight on the scale in double support. A counterweight on
+                                     # the pelvis makes up any difference (derived; 0 g for BALLU2, see notes)
+
+simulation:
+  timestep_s: 0.001                  # notes: ≥ 2 ms drifts from a 0.25 ms RK4 reference
+  integrator: implicitfast           # notes: MuJoCo implicitfast, stable with the stiff tendon limit
+
+spring_design:                       # how (2.1), (2.2), (2.5) are checked (ballu_rt.model.spring_design)
+  leg_inclination_range_deg: [-10.0, 10.0]  # estimated: hip–foot line from vertical while walking (0.2 m steps on
+                                            # 0.7 m legs ≈ ±8°); knee angles span relaxed tendon … knee limit

@@ -1,0 +1,658 @@
+"""The robot file (``config/robots/<name>.yaml``) as a frozen, typed object: one dataclass per section.
+
+Field names are the YAML key names, units included (``femurs.length_m``); values are exactly what the file
+says.
+Everything derived from them (total mass, net buoyancy, spring rate in N·m/rad, radians, ...) is a property
+computed here, once. Loading checks every key (unknown, missing, wrong type, out of range) and reports the
+file, line and key. ``Robot.with_overrides`` makes a changed copy for one run ("pelvis.mass_kg": "+6.4%").
+
+Robot files are found in, in this order: ``$BALLU_CONFIG_DIR/robots``, the repository checkout's
+``config/robots`` (also what an editable install sees), and ``ballu_rt/_config/robots`` inside an installed
+wheel.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import typing
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, ClassVar
+
+from ballu_rt.config import LocatedDict, load_yaml
+from ballu_rt.errors import BalluError, ConfigError
+from ballu_rt.robot.drag_table import DragTable, load_drag_table
+from ballu_rt.robot.units import deg_to_rad, gf_to_n, n_to_gf, nmm_per_deg_to_nm_per_rad
+
+Problem = tuple[str, str]  # (key, what is wrong)
+
+
+class OverrideError(BalluError):
+    """A per-run parameter override names an unknown key or gives an unusable value."""
+
+
+def _yaml_fields(cls: type) -> list[dataclasses.Field]:
+    """The fields read from the YAML file; those with metadata "derived" are computed by the loader."""
+    return [f for f in fields(cls) if not f.metadata.get("derived")]
+
+
+def _positive(obj: Any, *keys: str) -> Iterator[Problem]:
+    for key in keys:
+        value = getattr(obj, key)
+        values = value if isinstance(value, tuple) else (value,)
+        if not all(v > 0 for v in values):
+            yield key, f"must be > 0, got {value!r}"
+
+
+def _non_negative(obj: Any, *keys: str) -> Iterator[Problem]:
+    for key in keys:
+        if getattr(obj, key) < 0:
+            yield key, f"must be >= 0, got {getattr(obj, key)!r}"
+
+
+def _interval(obj: Any, key: str) -> Iterator[Problem]:
+    low, high = getattr(obj, key)
+    if not low < high:
+        yield key, f"must be [low, high] with low < high, got [{low}, {high}]"
+
+
+@dataclass(frozen=True)
+class Environment:
+    gravity_m_per_s2: float
+    air_density_kg_per_m3: float
+    air_viscosity_pa_s: float
+
+    def check(self) -> Iterator[Problem]:
+        yield from _positive(self, "gravity_m_per_s2", "air_density_kg_per_m3", "air_viscosity_pa_s")
+
+
+@dataclass(frozen=True)
+class Pelvis:
+    mass_kg: float
+    length_m: float
+    box_size_m: tuple[float, float, float]
+
+    def check(self) -> Iterator[Problem]:
+        yield from _positive(self, "mass_kg", "length_m", "box_size_m")
+
+
+@dataclass(frozen=True)
+class Balloons:
+    count: int
+    mass_each_kg: float
+    buoyancy_gf: float
+    center_height_above_pelvis_m: float
+    added_mass_coefficient: float
+
+    @property
+    def mass_kg(self) -> float:
+        """All balloons together."""
+        return self.count * self.mass_each_kg
+
+    @property
+    def buoyancy_n(self) -> float:
+        return gf_to_n(self.buoyancy_gf)
+
+    def check(self) -> Iterator[Problem]:
+        if self.count < 0:
+            yield "count", f"must be >= 0, got {self.count}"
+        yield from _non_negative(self, "mass_each_kg", "buoyancy_gf", "added_mass_coefficient")
+
+
+@dataclass(frozen=True)
+class Neck:
+    enabled: bool
+    range_deg: tuple[float, float]
+    damping_nms_per_rad: float
+
+    @property
+    def range_rad(self) -> tuple[float, float]:
+        return deg_to_rad(self.range_deg[0]), deg_to_rad(self.range_deg[1])
+
+    def check(self) -> Iterator[Problem]:
+        yield from _interval(self, "range_deg")
+        yield from _non_negative(self, "damping_nms_per_rad")
+
+
+@dataclass(frozen=True)
+class Hips:
+    mass_kg: float
+    range_deg: tuple[float, float]
+    damping_nms_per_rad: float
+
+    @property
+    def range_rad(self) -> tuple[float, float]:
+        return deg_to_rad(self.range_deg[0]), deg_to_rad(self.range_deg[1])
+
+    def check(self) -> Iterator[Problem]:
+        yield from _non_negative(self, "mass_kg", "damping_nms_per_rad")
+        yield from _interval(self, "range_deg")
+
+
+@dataclass(frozen=True)
+class Femurs:
+    mass_kg: float
+    length_m: float
+    com_from_knee_m: float
+    tube_width_m: float
+
+    def check(self) -> Iterator[Problem]:
+        yield from _non_negative(self, "mass_kg")
+        yield from _positive(self, "length_m", "tube_width_m")
+        if not 0 <= self.com_from_knee_m <= self.length_m:
+            yield "com_from_knee_m", f"must lie on the femur, within [0, length_m = {self.length_m}]"
+
+
+@dataclass(frozen=True)
+class Knees:
+    mass_kg: float
+    upper_mass_fraction: float
+    range_deg: tuple[float, float]
+    damping_nms_per_rad: float
+    spring_stiffness_nmm_per_deg: float
+    spring_preload_at_straight_knee_deg: float
+
+    @property
+    def range_rad(self) -> tuple[float, float]:
+        return deg_to_rad(self.range_deg[0]), deg_to_rad(self.range_deg[1])
+
+    @property
+    def upper_mass_kg(self) -> float:
+        """Knee parts that move with the femur (Table B.1 m_ku)."""
+        return self.mass_kg * self.upper_mass_fraction
+
+    @property
+    def lower_mass_kg(self) -> float:
+        """Knee parts that move with the tibia (Table B.1 m_kl)."""
+        return self.mass_kg * (1.0 - self.upper_mass_fraction)
+
+    @property
+    def spring_stiffness_nm_per_rad(self) -> float:
+        """κ of (2.5) in SI."""
+        return nmm_per_deg_to_nm_per_rad(self.spring_stiffness_nmm_per_deg)
+
+    @property
+    def spring_preload_rad(self) -> float:
+        """θ0 of (2.5): spring deflection at a straight knee."""
+        return deg_to_rad(self.spring_preload_at_straight_knee_deg)
+
+    def spring_torque_nm(self, knee_angle_rad: Any) -> Any:
+        """τ_k = κ(θ + θ0) of (2.5); positive straightens the knee. Works on numpy arrays."""
+        return self.spring_stiffness_nm_per_rad * (knee_angle_rad + self.spring_preload_rad)
+
+    def check(self) -> Iterator[Problem]:
+        yield from _non_negative(self, "mass_kg", "damping_nms_per_rad", "spring_stiffness_nmm_per_deg")
+        if not 0.0 <= self.upper_mass_fraction <= 1.0:
+            yield "upper_mass_fraction", f"must be within [0, 1], got {self.upper_mass_fraction}"
+        yield from _interval(self, "range_deg")
+        if not (self.range_deg[0] >= 0.0 and self.range_deg[1] < 180.0):
+            yield "range_deg", "must lie within [0, 180) deg (0 = straight, positive = bent)"
+
+
+@dataclass(frozen=True)
+class Tibias:
+    mass_kg: float
+    length_m: float
+    com_from_knee_m: float
+    tube_width_m: float
+
+    def check(self) -> Iterator[Problem]:
+        yield from _non_negative(self, "mass_kg")
+        yield from _positive(self, "length_m", "tube_width_m")
+        if not 0 <= self.com_from_knee_m <= self.length_m:
+            yield "com_from_knee_m", f"must lie on the tibia, within [0, length_m = {self.length_m}]"
+
+
+@dataclass(frozen=True)
+class Feet:
+    mass_kg: float
+    com_from_knee_m: float
+    box_size_m: tuple[float, float, float]
+
+    def check(self) -> Iterator[Problem]:
+        yield from _non_negative(self, "mass_kg", "com_from_knee_m")
+        yield from _positive(self, "box_size_m")
+
+
+@dataclass(frozen=True)
+class Tendons:
+    femur_attachment_from_knee_m: float
+    servo_axis_from_knee_m: float
+    knee_angle_at_relaxed_servo_deg: float
+
+    @property
+    def knee_angle_at_relaxed_servo_rad(self) -> float:
+        return deg_to_rad(self.knee_angle_at_relaxed_servo_deg)
+
+    def check(self) -> Iterator[Problem]:
+        yield from _positive(self, "femur_attachment_from_knee_m", "servo_axis_from_knee_m")
+
+
+@dataclass(frozen=True)
+class Servos:
+    speed_rad_per_s: float
+    stall_torque_nm: float
+    position_gain_nm_per_rad: float
+    armature_kg_m2: float
+    arm_length_m: float
+    range_deg: tuple[float, float]
+    relaxed_command_deg: float
+    bent_command_deg: float
+
+    @property
+    def range_rad(self) -> tuple[float, float]:
+        return deg_to_rad(self.range_deg[0]), deg_to_rad(self.range_deg[1])
+
+    @property
+    def relaxed_command_rad(self) -> float:
+        return deg_to_rad(self.relaxed_command_deg)
+
+    @property
+    def bent_command_rad(self) -> float:
+        return deg_to_rad(self.bent_command_deg)
+
+    def check(self) -> Iterator[Problem]:
+        yield from _positive(self, "speed_rad_per_s", "stall_torque_nm", "position_gain_nm_per_rad",
+                             "arm_length_m")
+        yield from _non_negative(self, "armature_kg_m2")
+        yield from _interval(self, "range_deg")
+        for key in ("relaxed_command_deg", "bent_command_deg"):
+            if not self.range_deg[0] <= getattr(self, key) <= self.range_deg[1]:
+                yield key, f"must lie within range_deg {list(self.range_deg)}, got {getattr(self, key)}"
+
+
+@dataclass(frozen=True)
+class Drag:
+    linear_coefficient_ns_per_m: float
+    pitch_yaw_table: str
+    lateral_coefficient_ns_per_m: float
+    vertical_coefficient_ns_per_m: float
+    table: DragTable = field(default=None, metadata={"derived": True})  # type: ignore[assignment]
+    """The table file, loaded (path relative to the robot file's folder)."""
+
+    def heading_coefficient_ns_per_m(self, pitch_rad: Any, yaw_rad: Any) -> Any:
+        """C_x(pitch, yaw) of §2.3.3.2: the linear coefficient times the table's factor."""
+        return self.linear_coefficient_ns_per_m * self.table.scale_at(pitch_rad, yaw_rad)
+
+    def check(self) -> Iterator[Problem]:
+        yield from _non_negative(self, "linear_coefficient_ns_per_m", "lateral_coefficient_ns_per_m",
+                                 "vertical_coefficient_ns_per_m")
+
+
+@dataclass(frozen=True)
+class Contact:
+    foot_radius_m: float
+    friction: float
+    torsional_friction_m: float
+
+    def check(self) -> Iterator[Problem]:
+        yield from _positive(self, "foot_radius_m", "friction")
+        yield from _non_negative(self, "torsional_friction_m")
+
+
+@dataclass(frozen=True)
+class Calibration:
+    net_normal_weight_gf: float
+    counterweight_kg: float = field(default=0.0, metadata={"derived": True})
+    """Mass added on the pelvis so that the NOMINAL robot weighs net_normal_weight_gf on the scale (§2.2.2).
+    Computed when the file is loaded; a mass or buoyancy override keeps it (that is the experiment)."""
+
+    def check(self) -> Iterator[Problem]:
+        yield from _positive(self, "net_normal_weight_gf")
+
+
+@dataclass(frozen=True)
+class Simulation:
+    timestep_s: float
+    integrator: str
+    INTEGRATORS: ClassVar[tuple[str, ...]] = ("euler", "implicit", "implicitfast", "rk4")
+
+    def check(self) -> Iterator[Problem]:
+        yield from _positive(self, "timestep_s")
+        if self.integrator not in self.INTEGRATORS:
+            yield "integrator", f"must be one of {', '.join(self.INTEGRATORS)}, got {self.integrator!r}"
+
+
+@dataclass(frozen=True)
+class SpringDesign:
+    leg_inclination_range_deg: tuple[float, float]
+
+    @property
+    def leg_inclination_range_rad(self) -> tuple[float, float]:
+        return deg_to_rad(self.leg_inclination_range_deg[0]), deg_to_rad(self.leg_inclination_range_deg[1])
+
+    def check(self) -> Iterator[Problem]:
+        low, high = self.leg_inclination_range_deg
+        if not (low <= high and low > -90 and high < 90):
+            yield "leg_inclination_range_deg", f"must be [low, high], low <= high, in (-90, 90): {low, high}"
+
+
+SECTIONS: dict[str, type] = {
+    "environment": Environment, "pelvis": Pelvis, "balloons": Balloons, "neck": Neck, "hips": Hips,
+    "femurs": Femurs, "knees": Knees, "tibias": Tibias, "feet": Feet, "tendons": Tendons, "servos": Servos,
+    "drag": Drag, "contact": Contact, "calibration": Calibration, "simulation": Simulation,
+    "spring_design": SpringDesign,
+}
+TOP_LEVEL_SCALARS = ("name", "description")
+
+
+@dataclass(frozen=True)
+class Robot:
+    """One robot's parameters. Paired parts (hips ... tendons) describe one of the two identical legs."""
+
+    name: str
+    description: str
+    path: str
+    environment: Environment
+    pelvis: Pelvis
+    balloons: Balloons
+    neck: Neck
+    hips: Hips
+    femurs: Femurs
+    knees: Knees
+    tibias: Tibias
+    feet: Feet
+    tendons: Tendons
+    servos: Servos
+    drag: Drag
+    contact: Contact
+    calibration: Calibration
+    simulation: Simulation
+    spring_design: SpringDesign
+    overrides: tuple[tuple[str, str], ...] = ()
+    """The overrides applied to the file's values, in order, as (key, value as given)."""
+
+    # ---- derived quantities: computed here and nowhere else ----
+    @property
+    def gravity_m_per_s2(self) -> float:
+        return self.environment.gravity_m_per_s2
+
+    @property
+    def leg_mass_kg(self) -> float:
+        """One leg: hip + femur + knee + tibia + foot (m_leg of (2.2))."""
+        return (self.hips.mass_kg + self.femurs.mass_kg + self.knees.mass_kg + self.tibias.mass_kg
+                + self.feet.mass_kg)
+
+    @property
+    def pelvis_mass_with_counterweight_kg(self) -> float:
+        """What the pelvis body weighs in a simulation: Table 2.1's m_p plus the calibration counterweight."""
+        return self.pelvis.mass_kg + self.calibration.counterweight_kg
+
+    @property
+    def mass_without_balloons_kg(self) -> float:
+        """Pelvis (with counterweight) and both legs: what hangs under the balloons."""
+        return self.pelvis_mass_with_counterweight_kg + 2.0 * self.leg_mass_kg
+
+    @property
+    def total_mass_kg(self) -> float:
+        return self.mass_without_balloons_kg + self.balloons.mass_kg
+
+    @property
+    def net_buoyancy_n(self) -> float:
+        """F_b of Table 2.1: the balloons' buoyancy minus their own weight."""
+        return self.balloons.buoyancy_n - self.balloons.mass_kg * self.gravity_m_per_s2
+
+    @property
+    def net_buoyancy_gf(self) -> float:
+        return n_to_gf(self.net_buoyancy_n)
+
+    @property
+    def normal_weight_n(self) -> float:
+        """What the scale reads in double support, standing still (§2.2.2): weight minus net buoyancy."""
+        return self.mass_without_balloons_kg * self.gravity_m_per_s2 - self.net_buoyancy_n
+
+    @property
+    def normal_weight_gf(self) -> float:
+        return n_to_gf(self.normal_weight_n)
+
+    @property
+    def balloon_volume_m3(self) -> float:
+        """Air displaced by the balloon set (Archimedes: F_B is the weight of that air)."""
+        return self.balloons.buoyancy_n / (self.environment.air_density_kg_per_m3 * self.gravity_m_per_s2)
+
+    @property
+    def balloon_equivalent_diameter_m(self) -> float:
+        """Diameter of a sphere of the displaced volume (for visuals, fluid shape and added mass)."""
+        return (6.0 * self.balloon_volume_m3 / math.pi) ** (1.0 / 3.0)
+
+    @property
+    def balloon_added_mass_kg(self) -> float:
+        """m_A = C_A·ρ_air·V: the air the balloons drag along when they accelerate."""
+        air = self.environment.air_density_kg_per_m3
+        return self.balloons.added_mass_coefficient * air * self.balloon_volume_m3
+
+    @property
+    def tendon_length_m(self) -> float:
+        """r_s of A.1: tendon length that holds the knee at tendons.knee_angle_at_relaxed_servo_deg."""
+        from ballu_rt.model.four_bar import FourBar
+
+        return FourBar.from_robot(self).tendon_length_m
+
+    # ---- per-run changes ----
+    def with_overrides(self, overrides: Mapping[str, Any]) -> Robot:
+        """A copy with some parameters changed, e.g. ``{"pelvis.mass_kg": "+6.4%",
+        "balloons.buoyancy_gf": "-10%", "drag.linear_coefficient_ns_per_m": 0.3}``.
+
+        A value is either absolute (a number, or a string that parses as one, a bool for flags, a list for
+        intervals) or relative: a string ``"+x%"`` / ``"-x%"`` (applied to every element of an interval).
+        Overriding ``calibration.net_normal_weight_gf`` recalibrates the counterweight with the changed
+        masses; otherwise the counterweight stays that of the nominal robot.
+        """
+        robot, recalibrate, applied = self, False, list(self.overrides)
+        for key, value in overrides.items():
+            section_name, _, field_name = key.partition(".")
+            if section_name not in SECTIONS:
+                raise OverrideError(f"override {key!r}: unknown section {section_name!r} "
+                                    f"(sections: {', '.join(SECTIONS)})")
+            section = getattr(robot, section_name)
+            names = [f.name for f in _yaml_fields(type(section))]
+            if field_name not in names:
+                raise OverrideError(f"override {key!r}: unknown key {field_name!r} in section "
+                                    f"{section_name!r} "
+                                    f"(keys: {', '.join(names)})")
+            kind = typing.get_type_hints(type(section))[field_name]
+            new_value = _override_value(key, kind, getattr(section, field_name), value)
+            changes: dict[str, Any] = {field_name: new_value}
+            if section_name == "drag" and field_name == "pitch_yaw_table":
+                try:
+                    changes["table"] = load_drag_table(_resolve_table(self.path, new_value))
+                except ConfigError as err:
+                    raise OverrideError(f"override {key!r}: {err}") from None
+            new_section = dataclasses.replace(section, **changes)
+            for bad_key, problem in new_section.check():
+                raise OverrideError(f"override {key!r} = {value!r}: {section_name}.{bad_key} {problem}")
+            robot = dataclasses.replace(robot, **{section_name: new_section})
+            recalibrate |= key == "calibration.net_normal_weight_gf"
+            applied.append((key, str(value)))
+        if recalibrate:
+            try:
+                robot = _calibrated(robot)
+            except ValueError as err:
+                raise OverrideError(f"override 'calibration.net_normal_weight_gf': {err}") from None
+        return dataclasses.replace(robot, overrides=tuple(applied))
+
+
+def _override_value(key: str, kind: Any, old: Any, value: Any) -> Any:
+    """Turn an override value into the field's type, applying "+x%" / "-x%" to the old value."""
+    relative = _parse_percent(value)
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "false"):
+            return value.lower() == "true"
+        raise OverrideError(f"override {key!r}: expected true or false, got {value!r}")
+    if kind is str:
+        if isinstance(value, str) and relative is None:
+            return value
+        raise OverrideError(f"override {key!r}: expected a string, got {value!r}")
+    if kind is int:
+        if relative is not None:
+            raise OverrideError(f"override {key!r}: give a count, not a relative change of an integer")
+        try:
+            number = float(value) if isinstance(value, str) else value
+        except ValueError:
+            number = None
+        if isinstance(number, bool) or not isinstance(number, int | float) or number != int(number):
+            raise OverrideError(f"override {key!r}: expected an integer, got {value!r}")
+        return int(number)
+    if kind is float:
+        if relative is not None:
+            return old * (1.0 + relative)
+        return _as_float(key, value)
+    # tuple[float, ...]
+    if relative is not None:
+        return tuple(v * (1.0 + relative) for v in old)
+    if not isinstance(value, list | tuple) or len(value) != len(old):
+        raise OverrideError(f"override {key!r}: expected a list of {len(old)} numbers or '+x%'/'-x%', "
+                            f"got {value!r}")
+    return tuple(_as_float(key, v) for v in value)
+
+
+def _parse_percent(value: Any) -> float | None:
+    """'+6.4%' -> 0.064, '-10%' -> -0.1; None if the value is not a relative change."""
+    if not isinstance(value, str) or not value.strip().endswith("%"):
+        return None
+    text = value.strip()[:-1].strip()
+    if not text or text[0] not in "+-":
+        raise OverrideError(f"relative override {value!r} needs an explicit sign: '+x%' or '-x%'")
+    try:
+        return float(text) / 100.0
+    except ValueError:
+        raise OverrideError(f"relative override {value!r} is not a number followed by %") from None
+
+
+def _as_float(key: str, value: Any) -> float:
+    if isinstance(value, bool):
+        raise OverrideError(f"override {key!r}: expected a number, got {value!r}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise OverrideError(f"override {key!r}: expected a number or '+x%'/'-x%', got {value!r}") from None
+    if not math.isfinite(number):
+        raise OverrideError(f"override {key!r}: expected a finite number, got {value!r}")
+    return number
+
+
+def parse_override(text: str) -> tuple[str, str]:
+    """'pelvis.mass_kg=+6.4%' -> ('pelvis.mass_kg', '+6.4%'), for command lines."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip() or not value.strip():
+        raise OverrideError(f"override {text!r} must look like section.key=value (e.g. pelvis.mass_kg=+6.4%)")
+    return key.strip(), value.strip()
+
+
+# ---- loading ----
+def robots_dirs() -> list[Path]:
+    """Where robot files are looked up, in order."""
+    dirs = []
+    if os.environ.get("BALLU_CONFIG_DIR"):
+        dirs.append(Path(os.environ["BALLU_CONFIG_DIR"]) / "robots")
+    here = Path(__file__).resolve()
+    dirs.append(here.parents[3] / "config" / "robots")  # repo: python/ballu_rt/robot/robot.py
+    dirs.append(here.parents[1] / "_config" / "robots")  # wheel: ballu_rt/_config/robots
+    return dirs
+
+
+def available_robots() -> list[str]:
+    names: set[str] = set()
+    for d in robots_dirs():
+        if d.is_dir():
+            names.update(p.stem for p in d.glob("*.yaml"))
+    return sorted(names)
+
+
+def find_robot_file(name_or_path: str | os.PathLike[str]) -> Path:
+    """A robot name ('ballu2') -> its file in the first robots folder that has it; a path is taken as is."""
+    text = os.fspath(name_or_path)
+    if isinstance(name_or_path, os.PathLike) or "/" in text or text.endswith((".yaml", ".yml")):
+        return Path(text)
+    for d in robots_dirs():
+        candidate = d / f"{text}.yaml"
+        if candidate.is_file():
+            return candidate
+    searched = ", ".join(str(d) for d in robots_dirs())
+    raise ConfigError(f"no robot named {text!r} (available: {', '.join(available_robots()) or 'none'}; "
+                      f"searched {searched})")
+
+
+def load_robot(name_or_path: str | os.PathLike[str], overrides: Mapping[str, Any] | None = None) -> Robot:
+    """Load ``config/robots/<name>.yaml`` (or a path), check it completely, apply optional overrides."""
+    path = find_robot_file(name_or_path)
+    root = load_yaml(path)
+    if not isinstance(root, LocatedDict):
+        raise ConfigError("a robot file must be a mapping of sections", path=str(path), line=1)
+    root.check_keys(set(SECTIONS) | set(TOP_LEVEL_SCALARS), set(SECTIONS) | set(TOP_LEVEL_SCALARS))
+    sections: dict[str, Any] = {}
+    for name, cls in SECTIONS.items():
+        node = root[name]
+        if not isinstance(node, LocatedDict):
+            raise root.error(name, f"expected a mapping of keys, got {type(node).__name__}")
+        sections[name] = _load_section(cls, node)
+    try:
+        table = load_drag_table(_resolve_table(str(path), sections["drag"].pitch_yaw_table))
+    except ConfigError as err:
+        raise root["drag"].error("pitch_yaw_table", str(err)) from None
+    sections["drag"] = dataclasses.replace(sections["drag"], table=table)
+    sections["calibration"] = dataclasses.replace(sections["calibration"], counterweight_kg=0.0)
+    robot = Robot(name=root.get_typed("name", str), description=root.get_typed("description", str),
+                  path=str(path), **sections)
+    try:
+        robot = _calibrated(robot)
+    except ValueError as err:
+        raise root["calibration"].error("net_normal_weight_gf", str(err)) from None
+    return robot.with_overrides(overrides) if overrides else robot
+
+
+def _calibrated(robot: Robot) -> Robot:
+    """Set the counterweight so that the scale reads calibration.net_normal_weight_gf (§2.2.2)."""
+    bare = dataclasses.replace(robot.calibration, counterweight_kg=0.0)
+    without = dataclasses.replace(robot, calibration=bare)
+    missing_n = gf_to_n(robot.calibration.net_normal_weight_gf) - without.normal_weight_n
+    counterweight_kg = missing_n / robot.gravity_m_per_s2
+    if counterweight_kg < -1e-9:
+        raise ValueError(f"the robot already weighs {without.normal_weight_gf:.2f} gf on the scale, more "
+                         "than "
+                         f"{robot.calibration.net_normal_weight_gf} gf; counterweights cannot remove weight "
+                         f"(raise balloons.buoyancy_gf or lower a mass)")
+    return dataclasses.replace(robot, calibration=dataclasses.replace(
+        robot.calibration, counterweight_kg=max(counterweight_kg, 0.0)))
+
+
+def _resolve_table(robot_path: str, table: str) -> Path:
+    table_path = Path(table)
+    return table_path if table_path.is_absolute() else Path(robot_path).parent / table_path
+
+
+def _load_section(cls: type, node: LocatedDict) -> Any:
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in _yaml_fields(cls)]
+    node.check_keys(set(names), set(names))
+    values = {name: _read_value(node, name, hints[name]) for name in names}
+    obj = cls(**values)
+    for key, problem in obj.check():
+        raise node.error(key, problem)
+    return obj
+
+
+def _read_value(node: LocatedDict, key: str, kind: Any) -> Any:
+    if kind in (float, int, bool, str):
+        value = node.get_typed(key, kind)
+        if kind is float and not math.isfinite(value):
+            raise node.error(key, f"expected a finite number, got {value!r}")
+        return value
+    if typing.get_origin(kind) is tuple:
+        items = typing.get_args(kind)
+        value = node[key]
+        if not isinstance(value, list) or len(value) != len(items):
+            raise node.error(key, f"expected a list of {len(items)} numbers, got {value!r}")
+        out = []
+        for i, item in enumerate(value):
+            if isinstance(item, bool) or not isinstance(item, int | float) or not math.isfinite(item):
+                raise node.error(key, f"item {i} must be a finite number, got {item!r}")
+            out.append(float(item))
+        return tuple(out)
+    raise TypeError(f"unsupported field type {kind!r} for {key}")  # a bug in this module, not in the file
+
