@@ -1,0 +1,183 @@
+"""The data-driven walking controller of §4.4: DS and SS alternate, a network sets each phase's duration.
+
+At the start of every phase the network of that phase (``control.duration_model``) gets the state measured now
+(the ``[in]`` inputs), the desired state at the phase's exit (``[out]``: the model file's reference at the
+commanded speed), and what happened in the two phases before (``[in-1]``, ``[in-2]``, ``t_phase[-1]``,
+``t_phase[-2]``), and answers how long the phase must last. DS relaxes both knees; SS bends one knee, the legs
+taking turns. Actuation is binary, so the durations are the only control.
+
+Safety: a state that is not finite, or misses a variable the networks need, never reaches a network. The phase
+then lasts as long as the pattern generator's (§4.5.1: 0.31 s DS, 0.94 s SS), which walks on its own, and the
+decision is logged as a fallback.
+
+numpy only: this runs on the robot.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ballu_rt.control.duration_model import ControllerModel
+from ballu_rt.control.pattern import DEFAULT_ACTUATION_S, DEFAULT_REST_S, LEGS
+from ballu_rt.learn.features import DURATION, PHASES, StateDefinition
+
+_TICK_EPS_S = 1e-9
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One phase start: when, which phase, the duration chosen, and whether the network chose it."""
+
+    t_s: float
+    phase: str
+    duration_s: float
+    swing_leg: int          # 0 left / 1 right in SS, -1 in DS
+    source: str             # "model" or the reason for falling back
+    inputs: tuple[float, ...] = ()
+
+
+@dataclass
+class _Boundary:
+    t_s: float
+    state: dict[str, float]
+
+
+@dataclass
+class DataDrivenController:
+    """Knee commands from the two phase networks.
+
+    Args:
+        model: both phase networks with their desired-exit reference (``ControllerModel.load``).
+        speed_mps: the commanded forward speed (``v_cx[out]`` of both networks).
+        first_leg: the leg of the first SS when the state does not say which foot is behind.
+        fallback_ds_s / fallback_ss_s: phase durations when the state cannot be trusted.
+        desired_overrides: fixed desired exit values, e.g. ``{"p_cz": 0.64}``, instead of the reference.
+    """
+
+    model: ControllerModel
+    speed_mps: float
+    first_leg: str = "left"
+    fallback_ds_s: float = DEFAULT_REST_S
+    fallback_ss_s: float = DEFAULT_ACTUATION_S
+    desired_overrides: dict[str, float] = field(default_factory=dict)
+    decisions: list[Decision] = field(default_factory=list, init=False)
+
+    def __post_init__(self) -> None:
+        if self.first_leg not in LEGS:
+            raise ValueError(f"first_leg must be one of {LEGS}, got {self.first_leg!r}")
+        if not math.isfinite(self.speed_mps):
+            raise ValueError(f"speed_mps must be finite, got {self.speed_mps}")
+        self.reset()
+
+    @classmethod
+    def from_file(cls, path: str | Path, speed_mps: float,
+                  expected: dict[str, StateDefinition] | None = None, **kwargs) -> DataDrivenController:
+        return cls(ControllerModel.load(path, expected=expected), speed_mps, **kwargs)
+
+    @property
+    def required_variables(self) -> list[str]:
+        seen: dict[str, None] = {}
+        for m in self.model.models.values():
+            for v in m.definition.variables:
+                if v != DURATION:
+                    seen.setdefault(v, None)
+        return list(seen)
+
+    def check_state_source(self, variables: list[str] | set[str]) -> None:
+        """Raise (naming the variable) if a state source cannot feed these networks."""
+        for m in self.model.models.values():
+            m.definition.check_available(variables)
+
+    def reset(self) -> None:
+        self.decisions = []
+        self._phase: int | None = None
+        self._start_s = 0.0
+        self._duration_s = 0.0
+        self._swing = -1
+        self._next_swing: int | None = None
+        self._boundaries: list[_Boundary] = []   # entries of the phases so far (most recent last)
+        self._durations: list[float] = []         # durations of the completed phases
+        self.fallbacks = 0
+
+    # -- the loop -------------------------------------------------------------------------------------------
+    def command(self, t_s: float, state: Mapping[str, float], hind_leg: int | None = None) -> tuple[int, int]:
+        """Knee commands (left, right) for this tick. ``hind_leg`` (0/1) picks the first swing leg."""
+        if self._phase is None:
+            self._begin(0, t_s, state, hind_leg)
+        elif t_s - self._start_s >= self._duration_s - _TICK_EPS_S:
+            self._durations.append(t_s - self._start_s)
+            self._begin(1 - self._phase, t_s, state, hind_leg)
+        return self.knees()
+
+    __call__ = command
+
+    def knees(self) -> tuple[int, int]:
+        if self._phase != 1:
+            return 0, 0
+        return (1, 0) if self._swing == 0 else (0, 1)
+
+    @property
+    def phase(self) -> str | None:
+        return None if self._phase is None else PHASES[self._phase]
+
+    # -- one decision ---------------------------------------------------------------------------------------
+    def _begin(self, phase: int, t_s: float, state: Mapping[str, float], hind_leg: int | None) -> None:
+        name = PHASES[phase]
+        self._boundaries.append(_Boundary(t_s, {k: float(v) for k, v in state.items()
+                                                if isinstance(v, int | float | np.floating)}))
+        if phase == 1:
+            if self._next_swing is None:
+                self._next_swing = hind_leg if hind_leg in (0, 1) else LEGS.index(self.first_leg)
+            self._swing, self._next_swing = self._next_swing, 1 - self._next_swing
+        else:
+            self._swing = -1
+        duration, source, inputs = self._decide(name)
+        self._phase, self._start_s, self._duration_s = phase, t_s, duration
+        if source != "model":
+            self.fallbacks += 1
+        self.decisions.append(Decision(t_s, name, duration, self._swing, source, inputs))
+
+    def _decide(self, phase: str) -> tuple[float, str, tuple[float, ...]]:
+        fallback = self.fallback_ds_s if phase == "DS" else self.fallback_ss_s
+        try:
+            x = self.inputs(phase)
+        except KeyError as err:
+            return fallback, f"fallback: state lacks {err.args[0]}", ()
+        if not np.all(np.isfinite(x)):
+            bad = self.model.models[phase].definition.names[int(np.flatnonzero(~np.isfinite(x))[0])]
+            return fallback, f"fallback: {bad} is not finite", tuple(x)
+        duration = self.model.models[phase].duration(x)
+        if not math.isfinite(duration):
+            return fallback, "fallback: network output is not finite", tuple(x)
+        return duration, "model", tuple(x)
+
+    def inputs(self, phase: str) -> np.ndarray:
+        """The network input vector for the phase starting now (history as recorded so far)."""
+        definition = self.model.models[phase].definition
+        now = self._boundaries[-1].state
+        nominal_same = self.model.nominal.get(f"t_{phase}_s", self.fallback_ds_s if phase == "DS"
+                                              else self.fallback_ss_s)
+        other = PHASES[1 - PHASES.index(phase)]
+        nominal_other = self.model.nominal.get(f"t_{other}_s", self.fallback_ss_s if phase == "DS"
+                                               else self.fallback_ds_s)
+        x = np.empty(len(definition.features))
+        for i, f in enumerate(definition.features):
+            if f.variable == DURATION:
+                back = -int(f.event)
+                have = len(self._durations) >= back
+                x[i] = self._durations[-back] if have else (nominal_other if back == 1 else nominal_same)
+            elif f.event == "in":
+                x[i] = now[f.variable]
+            elif f.event == "out":
+                x[i] = (self.desired_overrides[f.variable] if f.variable in self.desired_overrides
+                        else self.model.desired(phase, f.variable, self.speed_mps))
+            else:
+                back = 1 if f.event == "in-1" else 2
+                have = len(self._boundaries) > back
+                x[i] = (self._boundaries[-1 - back] if have else self._boundaries[-1]).state[f.variable]
+        return x

@@ -1,0 +1,267 @@
+"""State selection of §4.2: Spearman scoring, DBSCAN tiers, multicollinearity filter, combination search.
+
+1. *Scoring* (§4.2.2): for each phase type, the absolute Spearman correlation between every candidate
+   feature (each Table 4.1 variable at the phase's entry and exit and at the entries of the two earlier
+   phases, plus the two earlier durations) and the phase duration.
+2. *Tiers* (§4.2.3, Fig. 4.2): DBSCAN groups the scores into levels, so no number of groups is chosen by
+   hand; the candidate pool is expanded tier by tier from the best one.
+3. *Multicollinearity*: the Spearman correlation between the pooled features; a combination holding two
+   features correlated beyond ``redundancy_max`` is rejected.
+4. *Combination search*: every admissible combination of the pool up to ``max_size`` is scored with the
+   minimum-redundancy-maximum-relevance criterion (Peng et al. 2005, difference form) on Spearman scores,
+   J(S) = mean_{i∈S} s_i − mean_{i,j∈S} |ρ_ij| — "the largest correlation with the target and the least
+   correlation between the variables"; the best J wins. The i = j terms make a lone feature pay its full
+   self-redundancy, so sets grow while an added feature brings more relevance than redundancy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ballu_rt.learn.features import (
+    DISSERTATION_DS,
+    DISSERTATION_SS,
+    DISSERTATION_VARIABLES,
+    PHASES,
+    Feature,
+    StateDefinition,
+    candidate_features,
+    variable_label,
+)
+from ballu_rt.learn.segmentation import PhaseTable
+
+NOT_CANDIDATES = {"p_cx": "world position: a duration model must not depend on where the robot is"}
+"""Variables left out of the candidate list, with why."""
+
+
+# -- Spearman (§1.3.1): Pearson correlation of ranks, ties get their average rank ---------------------------
+def rank(values: np.ndarray) -> np.ndarray:
+    """Average ranks (1-based) of each column of ``values`` (1-D or 2-D), ties sharing their mean rank."""
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.ndim == 1:
+        return _rank1(arr)
+    return np.column_stack([_rank1(arr[:, j]) for j in range(arr.shape[1])])
+
+
+def _rank1(a: np.ndarray) -> np.ndarray:
+    order = np.argsort(a, kind="mergesort")
+    inv = np.empty_like(order)
+    inv[order] = np.arange(order.size)
+    s = a[order]
+    first = np.r_[True, s[1:] != s[:-1]]
+    dense = np.cumsum(first)[inv]
+    bounds = np.r_[np.flatnonzero(first), a.size]
+    return 0.5 * (bounds[dense] + bounds[dense - 1] + 1)
+
+
+def spearman_matrix(x: np.ndarray) -> np.ndarray:
+    """Spearman correlation between the columns of ``x`` (n, k): (k, k); NaN where a column is constant."""
+    r = rank(x)
+    r = r - r.mean(axis=0)
+    norm = np.sqrt((r * r).sum(axis=0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = (r.T @ r) / np.outer(norm, norm)
+    c[:, norm == 0] = np.nan
+    c[norm == 0, :] = np.nan
+    return np.clip(c, -1.0, 1.0)
+
+
+def spearman_with(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Spearman correlation of each column of ``x`` (n, k) with ``y`` (n,): (k,); NaN for constant columns."""
+    return spearman_matrix(np.column_stack([x, y]))[:-1, -1]
+
+
+# -- configuration and result --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SelectionConfig:
+    score_min: float = 0.1        # step 1: features scoring below are not candidates at all
+    tier_eps: float = 0.02        # DBSCAN radius on the score axis
+    tier_min_samples: int = 2     # DBSCAN core size; a lone score becomes its own tier
+    pool_min: int = 12            # expand tiers until the pool holds at least this many features ...
+    pool_max: int = 18            # ... but never more than this (the best-scored ones of the last tier)
+    max_size: int = 8             # largest combination searched
+    redundancy_max: float = 0.8   # two features correlated beyond this never appear together
+
+
+@dataclass
+class PhaseSelection:
+    phase: str
+    n_phases: int
+    features: list[str]           # every candidate, sorted by score (descending)
+    scores: list[float]
+    signed: list[float]           # the signed Spearman coefficient behind each score
+    tiers: list[int]              # DBSCAN tier of each candidate (0 = best tier), -1 below score_min
+    pool: list[str]
+    selected: list[str]
+    objective: float
+    n_combinations: int
+    dissertation_objective: float
+    dissertation_scores: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def definition(self) -> StateDefinition:
+        return StateDefinition.from_names(self.phase, self.selected)
+
+    @property
+    def selected_variables(self) -> list[str]:
+        seen: dict[str, None] = {}
+        for name in self.selected:
+            seen.setdefault(variable_label(Feature.parse(name), self.phase), None)
+        return list(seen)
+
+    def comparison(self) -> dict:
+        ours, theirs = set(self.selected_variables), set(DISSERTATION_VARIABLES[self.phase])
+        return {"ours": self.selected_variables, "dissertation": DISSERTATION_VARIABLES[self.phase],
+                "common": sorted(ours & theirs), "only_ours": sorted(ours - theirs),
+                "only_dissertation": sorted(theirs - ours)}
+
+    def to_json(self) -> dict:
+        out = asdict(self)
+        out["selected_variables"] = self.selected_variables
+        out["comparison"] = self.comparison()
+        return out
+
+
+# -- the procedure -------------------------------------------------------------------------------------------
+def score_tiers(scores: np.ndarray, cfg: SelectionConfig) -> np.ndarray:
+    """DBSCAN on the 1-D score axis; tiers renumbered so 0 holds the best score; noise points get own
+    tiers."""
+    from sklearn.cluster import DBSCAN
+
+    labels = DBSCAN(eps=cfg.tier_eps, min_samples=cfg.tier_min_samples).fit_predict(scores.reshape(-1, 1))
+    nxt = labels.max() + 1
+    for i in np.flatnonzero(labels < 0):
+        labels[i], nxt = nxt, nxt + 1
+    best = {lab: scores[labels == lab].max() for lab in np.unique(labels)}
+    order = sorted(best, key=lambda lab: -best[lab])
+    remap = {lab: k for k, lab in enumerate(order)}
+    return np.array([remap[lab] for lab in labels], dtype=int)
+
+
+def objective(scores: np.ndarray, corr: np.ndarray) -> float:
+    """mRMR difference criterion on Spearman scores: mean relevance minus mean |ρ| over all ordered pairs."""
+    return float(scores.mean() - np.abs(corr).mean())
+
+
+def search(scores: np.ndarray, corr: np.ndarray, cfg: SelectionConfig) -> tuple[tuple[int, ...], float, int]:
+    """Best admissible combination of the pool (indices), its J, and how many combinations were scored.
+
+    Depth-first over combinations in index order; a branch only grows by features compatible (|ρ| within
+    ``redundancy_max``) with every member, so rejected pairs prune whole subtrees.
+    """
+    k = scores.size
+    absc = np.abs(np.nan_to_num(corr, nan=0.0))
+    np.fill_diagonal(absc, 1.0)
+    compatible = absc <= cfg.redundancy_max
+    best: list = [(), -np.inf, 0]
+
+    def grow(members: list[int], rel_sum: float, red_sum: float, allowed: np.ndarray) -> None:
+        for nxt in np.flatnonzero(allowed):
+            size = len(members) + 1
+            rel = rel_sum + scores[nxt]
+            red = red_sum + 1.0 + 2.0 * absc[nxt, members].sum()
+            j = rel / size - red / (size * size)
+            best[2] += 1
+            combo = [*members, int(nxt)]
+            if j > best[1]:
+                best[0], best[1] = tuple(combo), float(j)
+            if size < cfg.max_size:
+                later = allowed.copy()
+                later[: nxt + 1] = False
+                grow(combo, rel, red, later & compatible[nxt])
+
+    grow([], 0.0, 0.0, np.ones(k, dtype=bool))
+    return best[0], best[1], best[2]
+
+
+def select_phase(table: PhaseTable, phase: str, cfg: SelectionConfig | None = None) -> PhaseSelection:
+    cfg = cfg or SelectionConfig()
+    variables = [v for v in table.dataset.variables if v not in NOT_CANDIDATES]
+    cands = candidate_features(variables)
+    x, y, rows = table.matrix(cands, phase)
+    signed = spearman_with(x, y)
+    scores = np.nan_to_num(np.abs(signed), nan=0.0)
+    order = np.argsort(-scores, kind="stable")
+    cands = [cands[i] for i in order]
+    x, scores, signed = x[:, order], scores[order], signed[order]
+
+    relevant = np.flatnonzero(scores >= cfg.score_min)
+    if relevant.size == 0:
+        from ballu_rt.learn.dataset import DatasetError
+        raise DatasetError(f"{phase}: no feature reaches a Spearman score of {cfg.score_min} "
+                           f"(best {scores[0]:.3f}); is the phase duration varied in the data?")
+    tiers = np.full(scores.size, -1)
+    tiers[relevant] = score_tiers(scores[relevant], cfg)
+    pool: list[int] = []
+    for tier in range(int(tiers.max()) + 1):
+        pool += [int(i) for i in np.flatnonzero(tiers == tier)]
+        if len(pool) >= cfg.pool_min:
+            break
+    pool = sorted(pool, key=lambda i: -scores[i])[: cfg.pool_max]
+    corr = spearman_matrix(x[:, pool])
+    combo, j, n = search(scores[pool], corr, cfg)
+    selected = [cands[pool[i]].name for i in combo]
+
+    reference = DISSERTATION_SS if phase == "SS" else DISSERTATION_DS
+    name_to_i = {f.name: i for i, f in enumerate(cands)}
+    ref_idx = [name_to_i[n_] for n_ in reference.names if n_ in name_to_i]
+    ref_j = objective(scores[ref_idx], spearman_matrix(x[:, ref_idx])) if ref_idx else float("nan")
+    return PhaseSelection(
+        phase=phase, n_phases=int(rows.size), features=[f.name for f in cands],
+        scores=[round(float(s), 6) for s in scores],
+        signed=[round(float(s), 6) for s in np.nan_to_num(signed)],
+        tiers=[int(t) for t in tiers], pool=[cands[i].name for i in pool], selected=selected,
+        objective=round(j, 6), n_combinations=n, dissertation_objective=round(ref_j, 6),
+        dissertation_scores={n_: round(float(scores[name_to_i[n_]]), 6) for n_ in reference.names
+                             if n_ in name_to_i})
+
+
+def select(table: PhaseTable, cfg: SelectionConfig | None = None) -> dict[str, PhaseSelection]:
+    """§4.2 for both phases: {'DS': ..., 'SS': ...}."""
+    return {phase: select_phase(table, phase, cfg) for phase in PHASES}
+
+
+def plot_scores(result: dict[str, PhaseSelection], path: str | Path, top: int = 60) -> Path:
+    """Fig. 4.2: the sorted scores of each phase, coloured by DBSCAN tier, selected features outlined."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(result), 1, figsize=(12, 3.6 * len(result)), squeeze=False)
+    cmap = plt.get_cmap("tab10")
+    for ax, (phase, sel) in zip(axes[:, 0], result.items(), strict=True):
+        n = min(top, len(sel.scores))
+        colors = [cmap(t % 10) if t >= 0 else (0.75, 0.75, 0.75, 1.0) for t in sel.tiers[:n]]
+        bars = ax.bar(np.arange(n), sel.scores[:n], color=colors)
+        for i in range(n):
+            if sel.features[i] in sel.selected:
+                bars[i].set_edgecolor("black")
+                bars[i].set_linewidth(2.0)
+        ax.set_xticks(np.arange(n))
+        ax.set_xticklabels(sel.features[:n], rotation=90, fontsize=6)
+        ax.set_ylabel("|Spearman ρ| with t_" + phase)
+        ax.set_title(f"{phase}: {sel.n_phases} phases; selected (outlined): {', '.join(sel.selected)}",
+                     fontsize=9)
+        ax.set_ylim(0, 1)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def markdown(result: dict[str, PhaseSelection]) -> str:
+    lines = ["| phase | selected features | score | state vector x (ours) | dissertation's x | J ours | "
+             "J dissertation's |", "|---|---|---|---|---|---|---|"]
+    for phase, sel in result.items():
+        score = {f: s for f, s in zip(sel.features, sel.scores, strict=True)}
+        feats = ", ".join(f"{f} ({score[f]:.2f})" for f in sel.selected)
+        lines.append(f"| {phase} | {feats} | {np.mean([score[f] for f in sel.selected]):.3f} | "
+                     f"{', '.join(sel.selected_variables)} | {', '.join(DISSERTATION_VARIABLES[phase])} | "
+                     f"{sel.objective:.3f} | {sel.dissertation_objective:.3f} |")
+    return "\n".join(lines)
