@@ -1,0 +1,53 @@
+"""What a log holds: per channel the record count, time range, rate and the gaps in its sequence numbers."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ballu_rt.log.reader import Log
+
+
+@dataclasses.dataclass
+class ChannelSummary:
+    name: str
+    count: int
+    first_s: float      # relative to the first record of the whole log
+    last_s: float
+    rate_hz: float
+    missing: int        # records the bus numbered but the log does not have (logger fell behind, restarted)
+
+
+def summarize(log: Log) -> list[ChannelSummary]:
+    starts = [int(c.t_ns[0]) for c in log.channels.values() if len(c)]
+    t0 = min(starts) if starts else 0
+    out = []
+    for name in sorted(log.channels):
+        c = log.channels[name]
+        if not len(c):
+            continue
+        first, last = (int(c.t_ns[0]) - t0) * 1e-9, (int(c.t_ns[-1]) - t0) * 1e-9
+        rate = (len(c) - 1) / (last - first) if last > first else 0.0
+        steps = np.diff(c.seq)
+        missing = int(np.sum(steps[steps > 1] - 1))
+        out.append(ChannelSummary(name, len(c), first, last, rate, missing))
+    return out
+
+
+def format_summary(log: Log) -> str:
+    lines = []
+    for f in log.files:
+        state = "complete" if f.complete else f"TRUNCATED ({f.error or 'no footer'})"
+        lines.append(f"{f.path}: {f.messages} messages, {state}")
+    for k, v in sorted(log.metadata.items()):
+        lines.append(f"  {k}: {v}")
+    rows = [("CHANNEL", "COUNT", "FIRST s", "LAST s", "RATE Hz", "MISSING")]
+    for s in summarize(log):
+        rows.append((s.name, str(s.count), f"{s.first_s:.3f}", f"{s.last_s:.3f}", f"{s.rate_hz:.1f}",
+                     str(s.missing)))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    for r in rows:
+        lines.append("  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths,
+                                                                                                   strict=True))))
+    return "\n".join(lines)

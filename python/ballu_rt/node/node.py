@@ -1,0 +1,320 @@
+"""``Node``: a process attached to the bus that loops at a fixed rate or wakes on a channel.
+
+    class Echo(Node):
+        default_rate_hz = 100.0
+
+        def setup(self):
+            self.state = self.reader("state")
+            self.cmd = self.writer("servo_cmd")
+
+        def step(self, tick):
+            ...
+
+    if __name__ == "__main__":
+        sys.exit(Echo.main())
+
+``python -m my.node --bus sim [--rate-hz 100] [--clock wall|sim]``. Under the supervisor the same settings
+come from the environment (``BALLU_BUS``, ``BALLU_NODE``, ``BALLU_RATE_HZ``, ``BALLU_CLOCK``,
+``BALLU_WRITES``), so the launch file says them once.
+
+Time: on ``clock="wall"`` the loop keeps absolute deadlines on CLOCK_MONOTONIC (a late step does not shift the
+ones after it; steps that cannot be caught up are skipped and counted as overruns). On ``clock="sim"`` the
+loop blocks on the bus's ``clock`` channel and steps when simulated time reaches the next deadline; with a
+rate of 0 it steps on every clock tick. Either way, after each clock tick the node rewrites its heartbeat with
+``sim_time_ns`` of that tick: the simulator bridge in lockstep waits for it, which makes the whole stack
+advance in lockstep, as fast as the slowest node, and deterministically.
+
+Shutdown: SIGTERM or SIGINT ends the loop after the current step; ``teardown`` always runs; the exit status is
+0 for a requested stop, 2 for a BalluError (printed as one line), 1 for a crash (traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import os
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ballu_rt.errors import BalluError
+from ballu_rt.node import heartbeat as hb
+from ballu_rt.node.timing import LoopStats
+
+log = logging.getLogger("ballu_rt.node")
+
+HEARTBEAT_EVERY_NS = 10_000_000     # on wall time, the heartbeat is rewritten at most every 10 ms
+STATS_EVERY_NS = 200_000_000        # percentiles are recomputed every 200 ms
+IDLE_WAIT_S = 0.1                   # longest block on a channel: bounds the reaction to SIGTERM
+
+
+@dataclasses.dataclass(frozen=True)
+class Tick:
+    """One step of a node's loop."""
+    index: int           # steps done before this one
+    t_s: float           # the node's clock: simulated seconds (clock=sim) or seconds since the loop started
+    sim_time_ns: int     # the clock channel's value for clock=sim, else -1
+    wall_ns: int         # CLOCK_MONOTONIC at the start of the step
+    period_s: float      # nominal period (0 for every-tick / event loops)
+
+
+class NodeStop(Exception):
+    """Raised inside a node to end its loop cleanly (exit status 0)."""
+
+
+class Node:
+    """Base class of every ballu-rt node; see the module docstring."""
+
+    default_name: str = "node"
+    default_rate_hz: float | None = None
+    default_clock: str = "wall"
+
+    def __init__(self, bus: Any, *, name: str | None = None, rate_hz: float | None = None,
+                 clock: str | None = None, args: argparse.Namespace | None = None,
+                 writes: Sequence[str] | None = None) -> None:
+        self.bus = bus
+        self.name = name or self.default_name
+        self.rate_hz = self.default_rate_hz if rate_hz is None else rate_hz
+        self.clock = clock or self.default_clock
+        if self.clock not in ("wall", "sim"):
+            raise BalluError(f"node {self.name}: clock must be 'wall' or 'sim', got {self.clock!r}")
+        self.args = args or argparse.Namespace()
+        self.allowed_writes = set(writes) if writes else None
+        self.stats = LoopStats(self.rate_hz or 0.0)
+        self._stop_requested = False
+        self._writers: list[Any] = []
+        self._hb_writer: Any = None
+        self._hb_record = None
+        self._hb_state = hb.SETUP
+        self._last_hb_ns = 0
+        self._last_stats_ns = 0
+        self._pcts = (0.0, 0.0, 0.0)
+        self.sim_time_ns = -1
+        if hb.heartbeat_channel(self.name) in bus.channels():
+            self._hb_writer = bus.writer(hb.heartbeat_channel(self.name))
+            self._hb_record = np.zeros((), dtype=bus.dtype(hb.heartbeat_channel(self.name)))
+
+    # -- what a node overrides ------------------------------------------------------------------------------
+    @classmethod
+    def add_arguments(cls, parser: argparse.ArgumentParser) -> None:
+        """Add the node's own command-line options."""
+
+    def setup(self) -> None:
+        """Open readers and writers, load models. Runs before the first heartbeat (so: before 'running')."""
+
+    def step(self, tick: Tick) -> None:
+        """One iteration of the loop."""
+        raise NotImplementedError
+
+    def teardown(self) -> None:
+        """Release what setup took; runs on every exit."""
+
+    def run(self) -> None:
+        """The loop; by default a fixed-rate loop on the node's clock."""
+        self.run_fixed_rate(self.rate_hz or 0.0, self.clock)
+
+    # -- bus helpers ----------------------------------------------------------------------------------------
+    def writer(self, channel: str) -> Any:
+        """A writer; only for channels the launch file says this node writes (when it says any)."""
+        if self.allowed_writes is not None and channel not in self.allowed_writes:
+            raise BalluError(f"node {self.name} may not write channel {channel!r}: the launch file lists "
+                             f"only {', '.join(sorted(self.allowed_writes))} under its 'writes'")
+        w = self.bus.writer(channel)
+        self._writers.append(w)
+        return w
+
+    def reader(self, channel: str) -> Any:
+        return self.bus.reader(channel)
+
+    def stop(self) -> None:
+        """Ask the loop to end after the current step (also what SIGTERM does)."""
+        self._stop_requested = True
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop_requested
+
+    # -- heartbeat ------------------------------------------------------------------------------------------
+    def heartbeat(self, *, force: bool = False) -> None:
+        """Publish proof of life, timing and ``sim_time_ns`` (the lockstep acknowledgement)."""
+        if self._hb_writer is None:
+            return
+        now = time.monotonic_ns()
+        if not force and now - self._last_hb_ns < HEARTBEAT_EVERY_NS:
+            return
+        if now - self._last_stats_ns >= STATS_EVERY_NS:
+            self._pcts = self.stats.percentiles_us()
+            self._last_stats_ns = now
+        r = self._hb_record
+        assert r is not None
+        r["pid"] = os.getpid()
+        r["state"] = self._hb_state
+        r["loops"] = self.stats.loops
+        r["sim_time_ns"] = self.sim_time_ns
+        r["target_rate_hz"] = self.rate_hz or 0.0
+        r["rate_hz"] = self.stats.rate_hz(now)
+        r["jitter_p50_us"], r["jitter_p99_us"], r["step_p99_us"] = self._pcts
+        r["overruns"] = self.stats.overruns
+        self._hb_writer.write(r)
+        self._last_hb_ns = now
+
+    # -- loops ----------------------------------------------------------------------------------------------
+    def _timed_step(self, tick: Tick, lateness_ns: int, next_deadline_ns: int | None) -> bool:
+        """Run one step and record its timing; True on an overrun (it ended after the next wall deadline)."""
+        self.step(tick)
+        end = time.monotonic_ns()
+        overrun = next_deadline_ns is not None and end > next_deadline_ns
+        self.stats.record(lateness_ns, end - tick.wall_ns, end, overrun)
+        return overrun
+
+    def run_fixed_rate(self, rate_hz: float, clock: str = "wall") -> None:
+        """Call ``step`` at ``rate_hz`` of wall or simulated time (rate 0 on sim time: every clock tick)."""
+        self._hb_state = hb.RUNNING
+        if clock == "sim":
+            self._run_on_sim_clock(rate_hz)
+            return
+        if rate_hz <= 0:
+            raise BalluError(f"node {self.name}: a fixed-rate loop on wall time needs rate_hz > 0")
+        period_ns = round(1e9 / rate_hz)
+        start = deadline = time.monotonic_ns()
+        self.heartbeat(force=True)
+        while not self._stop_requested:
+            now = time.monotonic_ns()
+            if now < deadline:
+                time.sleep((deadline - now) * 1e-9)
+                now = time.monotonic_ns()
+            tick = Tick(self.stats.loops, (deadline - start) * 1e-9, -1, now, 1.0 / rate_hz)
+            overrun = self._timed_step(tick, now - deadline, deadline + period_ns)
+            deadline += period_ns
+            if overrun:  # skip the deadlines already missed instead of bursting to catch up
+                behind = time.monotonic_ns() - deadline
+                deadline += (behind // period_ns + 1) * period_ns
+            self.heartbeat()
+
+    def _run_on_sim_clock(self, rate_hz: float) -> None:
+        clock = self.reader("clock")
+        period_ns = round(1e9 / rate_hz) if rate_hz > 0 else 0
+        next_ns: int | None = None
+        last_ns = -1
+        self.heartbeat(force=True)
+        sample = clock.read()  # a tick already published (e.g. after a restart) is handled at once
+        while not self._stop_requested:
+            if sample is None:
+                sample = clock.wait(timeout_s=IDLE_WAIT_S)
+                if sample is None:
+                    self.heartbeat()
+                    continue
+            t_ns = int(sample.record["sim_time_ns"])
+            sample = None
+            if t_ns == last_ns:
+                continue
+            if t_ns < last_ns:
+                log.info("%s: the clock went back from %.3f s to %.3f s (simulator reset): following it",
+                         self.name, last_ns * 1e-9, t_ns * 1e-9)
+                next_ns = None
+            last_ns = t_ns
+            if next_ns is None:
+                next_ns = t_ns
+            if t_ns >= next_ns:
+                # Jitter on sim time: how far past its deadline the tick that triggered the step is; an
+                # overrun: a whole period of ticks went by without a step (the node could not keep up).
+                tick = Tick(self.stats.loops, t_ns * 1e-9, t_ns, time.monotonic_ns(), period_ns * 1e-9)
+                self.step(tick)
+                end = time.monotonic_ns()
+                late = t_ns - next_ns
+                self.stats.record(late, end - tick.wall_ns, end, bool(period_ns) and late >= period_ns)
+                if period_ns:
+                    next_ns += period_ns
+                    if t_ns >= next_ns:
+                        next_ns += ((t_ns - next_ns) // period_ns + 1) * period_ns
+                else:
+                    next_ns = t_ns + 1
+            self.sim_time_ns = t_ns
+            self.heartbeat(force=True)  # the lockstep acknowledgement of this tick
+
+    def run_on_channel(self, channel: str, timeout_s: float = IDLE_WAIT_S) -> None:
+        """Event loop: ``step`` whenever ``channel`` has a new record (the tick's t_s is its bus time)."""
+        self._hb_state = hb.RUNNING
+        reader = self.reader(channel)
+        self.heartbeat(force=True)
+        while not self._stop_requested:
+            sample = reader.wait(timeout_s=min(timeout_s, IDLE_WAIT_S))
+            if sample is not None:
+                now = time.monotonic_ns()
+                t_ns = int(sample.t_ns)
+                self._timed_step(Tick(self.stats.loops, t_ns * 1e-9, -1, now, 0.0), now - t_ns, None)
+            self.heartbeat()
+
+    # -- process entry point --------------------------------------------------------------------------------
+    @classmethod
+    def main(cls, argv: Sequence[str] | None = None) -> int:
+        """Parse arguments, attach to the bus, run until SIGTERM/SIGINT; returns the exit status."""
+        parser = argparse.ArgumentParser(prog=f"python -m {cls.__module__}", description=cls.__doc__)
+        env = os.environ
+        parser.add_argument("--bus", default=env.get("BALLU_BUS"), metavar="NAMESPACE",
+                            help="bus namespace to attach to (default: $BALLU_BUS)")
+        parser.add_argument("--name", default=env.get("BALLU_NODE", cls.default_name),
+                            help=f"node name: names its heartbeat channel (default: $BALLU_NODE or "
+                                 f"{cls.default_name})")
+        rate = env.get("BALLU_RATE_HZ")
+        parser.add_argument("--rate-hz", type=float, default=float(rate) if rate else cls.default_rate_hz,
+                            help=f"loop rate (default: $BALLU_RATE_HZ or {cls.default_rate_hz})")
+        parser.add_argument("--clock", choices=("wall", "sim"),
+                            default=env.get("BALLU_CLOCK", cls.default_clock),
+                            help=f"time base of the loop (default: $BALLU_CLOCK or {cls.default_clock})")
+        parser.add_argument("-v", "--verbose", action="store_true")
+        cls.add_arguments(parser)
+        args = parser.parse_args(argv)
+        logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                            format=f"%(asctime)s {args.name}: %(message)s", stream=sys.stderr)
+        if not args.bus:
+            parser.error("--bus NAMESPACE is required (or set BALLU_BUS)")
+        writes = [w for w in env.get("BALLU_WRITES", "").split(",") if w] or None
+        return cls._run_process(args, writes)
+
+    @classmethod
+    def _run_process(cls, args: argparse.Namespace, writes: list[str] | None) -> int:
+        from ballu_rt.bus import Bus
+
+        node: Node | None = None
+        stop_signal: list[int] = []
+
+        def on_signal(signum: int, _frame: Any) -> None:
+            stop_signal.append(signum)
+            if node is not None:
+                node.stop()
+
+        old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+        try:
+            bus = Bus.attach(args.bus)
+            node = cls(bus, name=args.name, rate_hz=args.rate_hz, clock=args.clock, args=args, writes=writes)
+            if stop_signal:
+                return 0
+            try:
+                node.setup()
+                if not node.stopping:
+                    node.run()
+            except NodeStop as why:
+                log.info("%s: %s", node.name, why or "stopped")
+            finally:
+                node._hb_state = hb.STOPPING
+                node.heartbeat(force=True)
+                try:
+                    node.teardown()
+                finally:
+                    for w in node._writers:
+                        w.close()
+                    if node._hb_writer is not None:
+                        node._hb_writer.close()
+            return 0
+        except BalluError as err:
+            print(f"{args.name}: error: {err}", file=sys.stderr)
+            return 2
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
