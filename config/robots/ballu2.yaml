@@ -31,7 +31,7 @@ balloons:
   added_mass_coefficient: 0.5        # sphere potential flow: m_A = 0.5·ρ_air·V (notes: ≈ half the robot's mass)
 
 neck:                                # §2.2.3: BALLU2's balloon tube slides into pelvis slots = a free pitch joint
-  enabled: true
+  enabled: true                      # §2.2.3: BALLU2 has the neck joint
   range_deg: [-60.0, 60.0]           # estimated: the tube slots allow large pitch; never reached while walking
   damping_nms_per_rad: 1.0e-4        # estimated: carbon tube sliding in printed slots, lightly damped
 

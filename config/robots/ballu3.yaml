@@ -31,7 +31,7 @@ balloons:
   added_mass_coefficient: 0.5        # sphere potential flow: m_A = 0.5·ρ_air·V (notes: ≈ half the robot's mass)
 
 neck:                                # §2.2.3: BALLU3's balloon holders remove BALLU2's neck joint (rigid connection)
-  enabled: false
+  enabled: false                     # §2.2.3: rigid balloon holders on BALLU3
   range_deg: [-60.0, 60.0]           # unused while disabled (same as BALLU2)
   damping_nms_per_rad: 1.0e-4        # unused while disabled (same as BALLU2)
 

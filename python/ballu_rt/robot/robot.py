@@ -590,7 +590,7 @@ def load_robot(name_or_path: str | os.PathLike[str], overrides: Mapping[str, Any
         node = root[name]
         if not isinstance(node, LocatedDict):
             raise root.error(name, f"expected a mapping of keys, got {type(node).__name__}")
-        sections[name] = _load_section(cls, node)
+        sections[name] = _load_section(cls, node, root, name)
     try:
         table = load_drag_table(_resolve_table(str(path), sections["drag"].pitch_yaw_table))
     except ConfigError as err:
@@ -626,10 +626,13 @@ def _resolve_table(robot_path: str, table: str) -> Path:
     return table_path if table_path.is_absolute() else Path(robot_path).parent / table_path
 
 
-def _load_section(cls: type, node: LocatedDict) -> Any:
+def _load_section(cls: type, node: LocatedDict, parent: LocatedDict, section: str) -> Any:
     hints = typing.get_type_hints(cls)
     names = [f.name for f in _yaml_fields(cls)]
-    node.check_keys(set(names), set(names))
+    node.check_keys(set(names))
+    for name in names:
+        if name not in node:  # reported at the section's own line, where the key belongs
+            raise parent.error(section, f"missing required key '{section}.{name}'")
     values = {name: _read_value(node, name, hints[name]) for name in names}
     obj = cls(**values)
     for key, problem in obj.check():
