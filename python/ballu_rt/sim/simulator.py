@@ -1,0 +1,354 @@
+"""``BalluSim``: BALLU in MuJoCo, stepped by control period or by physics step.
+
+    sim = BalluSim("ballu2", mode="2d", overrides={"pelvis.mass_kg": "+6.4%"})
+    obs = sim.reset(seed=3)                 # deterministic: same seed, same start state
+    while sim.time_s < 30:
+        obs = sim.step((1, 0))              # left knee bent, right relaxed, for one control period
+    sim.observation_vector()                # the same as a float vector, fields in OBSERVATION_FIELDS
+
+Knee commands are a pair (left, right) of 0 = relaxed (straight) and 1 = bent. The servo model turns a command
+into the servo's setpoint moving at the rated speed towards the matching extreme of the horn's travel (an
+``intvelocity`` actuator: its activation is the setpoint), tracked with a torque-limited position loop. The
+physics (buoyancy, added mass, drag, tendon, springs, contacts) lives in the MJCF model; this class only sets
+the actuator controls, refreshes the drag coefficient from the table, and reads the state out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from ballu_rt.errors import BalluError
+from ballu_rt.sim.forces import flow_angles
+from ballu_rt.sim.mjcf import MODES, build_mjcf
+from ballu_rt.sim.observation import FIELD_INDEX, OBSERVATION_FIELDS
+from ballu_rt.sim.params import SimParameters
+
+#: Default control period: the dissertation's simulation and data collection ran at 100 Hz (section 4.2.1).
+DEFAULT_CONTROL_PERIOD_S = 0.01
+#: A foot is "in contact" when the floor pushes on it with more than this (filters grazing contacts).
+CONTACT_FORCE_THRESHOLD_N = 1e-3
+
+PHASE_DS, PHASE_SS, PHASE_AIR = "DS", "SS", "AIR"
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """A start state. Feet are put on the floor: the pelvis height is chosen so the lowest foot just touches.
+
+    Hip angles positive = foot forward; knee angles positive = flexed. A knee angle of None (the default) or one
+    straighter than the relaxed four-bar allows is replaced by the relaxed knee angle (the wire just taut).
+    ``v_x_m_per_s`` is given to the whole robot (pelvis and balloon alike), as Fig. 4.10's disturbed start.
+    """
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    pitch_rad: float = 0.0
+    yaw_rad: float = 0.0
+    hip_left_rad: float = 0.0
+    hip_right_rad: float = 0.0
+    knee_left_rad: float | None = None
+    knee_right_rad: float | None = None
+    v_x_m_per_s: float = 0.0
+    v_z_m_per_s: float = 0.0
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator) -> InitialState:
+        """A random standing start: legs splayed up to ±0.15 rad, forward speed in [-0.05, 0.2] m/s."""
+        return cls(hip_left_rad=float(rng.uniform(-0.15, 0.15)), hip_right_rad=float(rng.uniform(-0.15, 0.15)),
+                   v_x_m_per_s=float(rng.uniform(-0.05, 0.2)))
+
+
+class BalluSim:
+    """BALLU in MuJoCo.
+
+    Args:
+        robot: a robot name ("ballu2"), a ``Robot`` from ``ballu_rt.robot.load_robot``, or ``SimParameters``.
+        mode: "2d" (sagittal plane) or "3d".
+        overrides: robot-file overrides, e.g. ``{"pelvis.mass_kg": "+6.4%"}`` (see ``Robot.with_overrides``).
+        drag: include the balloon drag (False only for benchmarks / isolating effects).
+        control_period_s: duration of one ``step``; must be a whole number of physics steps.
+        timestep_s: physics step (default: the robot file's simulation.timestep_s).
+    """
+
+    def __init__(self, robot: Any = "ballu2", mode: str = "2d", *, overrides: dict[str, Any] | None = None,
+                 drag: bool = True, control_period_s: float = DEFAULT_CONTROL_PERIOD_S,
+                 timestep_s: float | None = None) -> None:
+        if mode not in MODES:
+            raise BalluError(f"sim mode must be one of {MODES}, got {mode!r}")
+        self.params = _resolve_params(robot, overrides)
+        self.mode = mode
+        self.drag_enabled = drag
+        timestep_s = self.params.timestep_s if timestep_s is None else timestep_s
+        substeps = control_period_s / timestep_s
+        if substeps < 1 or abs(substeps - round(substeps)) > 1e-9:
+            raise BalluError(f"control period {control_period_s} s is not a whole number of {timestep_s} s steps")
+        self.substeps = round(substeps)
+        self.control_period_s = self.substeps * timestep_s
+        self.xml = build_mjcf(self.params, mode, drag=drag, timestep_s=timestep_s)
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = mujoco.MjData(self.model)
+        self._set_reference_configuration()
+        self.drag_table = self.params.drag_table
+        self._index()
+        self.reset()
+
+    # ------------------------------------------------------------------ setup
+    def _index(self) -> None:
+        m = self.model
+
+        def jnt(name: str) -> tuple[int, int]:
+            j = m.joint(name)
+            return int(j.qposadr[0]), int(j.dofadr[0])
+
+        self._pelvis = m.body("pelvis").id
+        self._balloon = m.body("balloon").id
+        self._floor = m.geom("floor").id
+        self._feet = (m.geom("left_foot").id, m.geom("right_foot").id)
+        self._hip = (jnt("left_hip"), jnt("right_hip"))
+        self._knee = (jnt("left_knee"), jnt("right_knee"))
+        self._motor = (jnt("left_motor"), jnt("right_motor"))
+        self._neck = jnt("neck") if self.params.neck_joint else None
+        self._servo = (m.actuator("left_servo").id, m.actuator("right_servo").id)
+        self._servo_act = (int(m.actuator_actadr[self._servo[0]]), int(m.actuator_actadr[self._servo[1]]))
+        self._drag = m.actuator("balloon_drag").id if self.drag_enabled else None
+        self._tendons = (m.tendon("left_tendon").id, m.tendon("right_tendon").id)
+        if self.mode == "2d":
+            self._root_x, self._root_z, self._root_pitch = (jnt("root_x"), jnt("root_z"), jnt("root_pitch"))
+        else:
+            self._root = jnt("root")
+        self._z0 = float(m.body_pos[self._pelvis][2])
+        self._vel6 = np.zeros(6)
+
+    def _set_reference_configuration(self) -> None:
+        """Give the wire limits the constraint weight of the relaxed stance, not of MuJoCo's straight-knee qpos0.
+
+        MuJoCo scales a constraint's softness by the inverse inertia it "sees" in the reference configuration
+        (``tendon_invweight0``). With straight knees the A.1 four-bar sits at its dead centre (socket, knee,
+        servo axis and horn tip on one line): the wire has no lever arm, its inverse weight is 0 and the wire
+        limit becomes infinitely hard, so the solver blows up on the first small stretch. The relaxed stance is
+        the configuration in which the wire is actually taut, so its inverse weight is computed there.
+        """
+        m, d, p = self.model, self.data, self.params
+        mujoco.mj_resetData(m, d)
+        for side in ("left", "right"):
+            d.qpos[m.joint(f"{side}_knee").qposadr[0]] = p.knee_relaxed_rad
+            d.qpos[m.joint(f"{side}_motor").qposadr[0]] = p.motor_relaxed_rad
+        mujoco.mj_forward(m, d)
+        # Dense tendon Jacobian by central differences along each degree of freedom (the wire is a straight
+        # line between two sites, so its length is smooth; this runs once per model).
+        q0, eps = d.qpos.copy(), 1e-6
+        jac = np.zeros((m.ntendon, m.nv))
+        for i in range(m.nv):
+            for sign in (1.0, -1.0):
+                dq = np.zeros(m.nv)
+                dq[i] = sign * eps
+                d.qpos[:] = q0
+                mujoco.mj_integratePos(m, d.qpos, dq, 1.0)
+                mujoco.mj_kinematics(m, d)
+                mujoco.mj_tendon(m, d)
+                jac[:, i] += sign * d.ten_length / (2 * eps)
+        d.qpos[:] = q0
+        mujoco.mj_forward(m, d)
+        minv_jt = np.zeros((m.ntendon, m.nv))
+        mujoco.mj_solveM(m, d, minv_jt, jac)
+        m.tendon_invweight0[:] = np.einsum("ij,ij->i", jac, minv_jt)
+
+    # ------------------------------------------------------------------ reset / step
+    @property
+    def time_s(self) -> float:
+        return float(self.data.time)
+
+    def reset(self, seed: int | None = None, initial: InitialState | None = None) -> dict[str, float]:
+        """Put the robot in ``initial`` (or a state sampled from ``seed``, or the nominal standing state)."""
+        if initial is None:
+            initial = InitialState.sample(np.random.default_rng(seed)) if seed is not None else InitialState()
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        p = self.params
+        for (qa, _), q in zip(self._hip, (initial.hip_left_rad, initial.hip_right_rad), strict=True):
+            d.qpos[qa] = q
+        for (qa, _), q in zip(self._knee, (initial.knee_left_rad, initial.knee_right_rad), strict=True):
+            d.qpos[qa] = p.knee_relaxed_rad if q is None else max(q, p.knee_relaxed_rad)
+        for (qa, _), act in zip(self._motor, self._servo_act, strict=True):
+            d.qpos[qa] = p.motor_relaxed_rad
+            d.act[act] = p.motor_relaxed_rad
+        self._set_root(initial.x_m, initial.y_m, self._z0, initial.pitch_rad, initial.yaw_rad)
+        mujoco.mj_kinematics(m, d)
+        lowest = min(d.geom_xpos[g][2] - p.foot_radius_m for g in self._feet)
+        self._set_root(initial.x_m, initial.y_m, self._z0 - lowest, initial.pitch_rad, initial.yaw_rad)
+        if self.mode == "2d":
+            d.qvel[self._root_x[1]] = initial.v_x_m_per_s
+            d.qvel[self._root_z[1]] = initial.v_z_m_per_s
+        else:
+            d.qvel[self._root[1]] = initial.v_x_m_per_s
+            d.qvel[self._root[1] + 2] = initial.v_z_m_per_s
+        mujoco.mj_forward(m, d)
+        self._cmd = (0, 0)
+        self._act_since = [math.nan, math.nan]
+        self._phase = self._contact_phase()
+        self._phase_since = 0.0
+        self._update_drag()
+        return self.observe()
+
+    def _set_root(self, x: float, y: float, z: float, pitch: float, yaw: float) -> None:
+        d = self.data
+        if self.mode == "2d":
+            d.qpos[self._root_x[0]] = x
+            d.qpos[self._root_z[0]] = z - self._z0
+            d.qpos[self._root_pitch[0]] = pitch
+        else:
+            qa = self._root[0]
+            d.qpos[qa:qa + 3] = (x, y, z)
+            quat = np.zeros(4)
+            qz = np.array([math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)])
+            qy = np.array([math.cos(pitch / 2), 0, math.sin(pitch / 2), 0])
+            mujoco.mju_mulQuat(quat, qz, qy)
+            d.qpos[qa + 3:qa + 7] = quat
+
+    def set_knee_command(self, knee_cmd: tuple[int, int] | np.ndarray) -> None:
+        """Latch a knee command (left, right); each value 0 (relaxed) or 1 (bent)."""
+        left, right = (int(round(float(c))) for c in knee_cmd)
+        if left not in (0, 1) or right not in (0, 1):
+            raise BalluError(f"knee commands must be 0 or 1, got {tuple(knee_cmd)}")
+        speed = self.params.servo_speed_rad_per_s
+        for i, c in enumerate((left, right)):
+            self.data.ctrl[self._servo[i]] = speed if c else -speed
+            if c and not self._cmd[i]:
+                self._act_since[i] = self.time_s
+            elif not c:
+                self._act_since[i] = math.nan
+        self._cmd = (left, right)
+
+    def step(self, knee_cmd: tuple[int, int] | np.ndarray | None = None) -> dict[str, float]:
+        """Advance one control period with ``knee_cmd`` (None keeps the last command); returns the observation."""
+        self.step_physics(knee_cmd, self.substeps)
+        return self.observe()
+
+    def step_physics(self, knee_cmd: tuple[int, int] | np.ndarray | None = None, nstep: int = 1) -> None:
+        """Advance ``nstep`` physics steps; the drag coefficient is refreshed once, before them."""
+        if knee_cmd is not None:
+            self.set_knee_command(knee_cmd)
+        self._update_drag()
+        mujoco.mj_step(self.model, self.data, nstep=nstep)
+        phase = self._contact_phase()
+        if phase != self._phase:
+            self._phase, self._phase_since = phase, self.time_s
+
+    def _update_drag(self) -> None:
+        if self._drag is None:
+            return
+        d = self.data
+        heading = d.xmat[self._balloon].reshape(3, 3)[:, 0]
+        mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_BODY, self._balloon, self._vel6, 0)
+        pitch, yaw = flow_angles(heading, self._vel6[3:])
+        d.ctrl[self._drag] = self.params.drag_coefficient_N_s_per_m * float(self.drag_table.scale_at(pitch, yaw))
+
+    # ------------------------------------------------------------------ state read-out
+    def foot_normal_forces_N(self) -> tuple[float, float]:
+        """Normal force of the floor on each foot (left, right), summed over its contacts."""
+        d = self.data
+        forces = [0.0, 0.0]
+        for i in range(d.ncon):
+            c = d.contact[i]
+            for k, g in enumerate(self._feet):
+                if g in (c.geom1, c.geom2) and c.efc_address >= 0:
+                    forces[k] += float(d.efc_force[c.efc_address])
+        return forces[0], forces[1]
+
+    def _contact_phase(self) -> str:
+        left, right = self.foot_normal_forces_N()
+        n = (left > CONTACT_FORCE_THRESHOLD_N) + (right > CONTACT_FORCE_THRESHOLD_N)
+        return PHASE_DS if n == 2 else PHASE_SS if n == 1 else PHASE_AIR
+
+    @property
+    def phase(self) -> str:
+        """Contact phase: "DS" (both feet on the floor), "SS" (one) or "AIR"."""
+        return self._phase
+
+    def tendon_tension_N(self) -> tuple[float, float]:
+        """Wire tension per leg (>= 0 by construction: a tendon limit can only pull)."""
+        d = self.data
+        out = []
+        for t in self._tendons:
+            tension = 0.0
+            # efc rows of this tendon's limit: type mjCNSTR_LIMIT_TENDON with id t
+            rows = np.nonzero((d.efc_type == mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON) & (d.efc_id == t))[0]
+            for r in rows:
+                tension += float(d.efc_force[r])
+            out.append(tension)
+        return out[0], out[1]
+
+    def pelvis_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """(position, rotation matrix) of the pelvis in the world."""
+        return self.data.xpos[self._pelvis].copy(), self.data.xmat[self._pelvis].reshape(3, 3).copy()
+
+    def observe(self) -> dict[str, float]:
+        """The Table 4.1 observation as a dict (see ``ballu_rt.sim.observation``)."""
+        return dict(zip(OBSERVATION_FIELDS, self.observation_vector().tolist(), strict=True))
+
+    def observation_vector(self) -> np.ndarray:
+        """The Table 4.1 observation as a float64 vector, fields in ``OBSERVATION_FIELDS`` order."""
+        m, d, p = self.model, self.data, self.params
+        o = np.zeros(len(OBSERVATION_FIELDS))
+        fi = FIELD_INDEX
+        t = self.time_s
+        o[fi["t_phase"]] = t - self._phase_since
+        o[fi["phase_ds"]] = 1.0 if self._phase == PHASE_DS else 0.0
+        for k, name in enumerate(("t_act_L", "t_act_R")):
+            o[fi[name]] = 0.0 if math.isnan(self._act_since[k]) else t - self._act_since[k]
+        pc = d.xpos[self._pelvis]
+        rot = d.xmat[self._pelvis].reshape(3, 3)
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self._pelvis, self._vel6, 0)
+        o[fi["p_c_x"]], o[fi["p_c_y"]], o[fi["p_c_z"]] = pc
+        o[fi["v_c_x"]], o[fi["v_c_y"]], o[fi["v_c_z"]] = self._vel6[3:]
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self._balloon, self._vel6, 0)
+        o[fi["p_b_x"]] = d.xpos[self._balloon][0]
+        o[fi["v_b_x"]] = self._vel6[3]
+        roll, pitch, yaw = _zyx_euler(rot)
+        o[fi["alpha_p"]], o[fi["beta_p"]], o[fi["gamma_p"]] = roll, pitch, yaw
+        heading = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        tips = [d.geom_xpos[g] - np.array([0.0, 0.0, p.foot_radius_m]) for g in self._feet]
+        along = [float(tip @ heading) for tip in tips]
+        front = 0 if along[0] >= along[1] else 1
+        o[fi["s"]] = abs(along[0] - along[1])
+        o[fi["p_FF_x"]], o[fi["p_FF_z"]] = tips[front][0], tips[front][2]
+        o[fi["p_HF_x"]], o[fi["p_HF_z"]] = tips[1 - front][0], tips[1 - front][2]
+        if self._neck is not None:
+            o[fi["q_n"]], o[fi["w_n"]] = d.qpos[self._neck[0]], d.qvel[self._neck[1]]
+        for side, k in (("L", 0), ("R", 1)):
+            for joint, q, w in ((self._hip[k], "q_h_", "w_h_"), (self._knee[k], "q_k_", "w_k_"),
+                                (self._motor[k], "q_m_", "w_m_")):
+                o[fi[q + side]] = d.qpos[joint[0]]
+                o[fi[w + side]] = d.qvel[joint[1]]
+        left_n, right_n = self.foot_normal_forces_N()
+        o[fi["contact_L"]] = float(left_n > CONTACT_FORCE_THRESHOLD_N)
+        o[fi["contact_R"]] = float(right_n > CONTACT_FORCE_THRESHOLD_N)
+        o[fi["cmd_L"]], o[fi["cmd_R"]] = self._cmd
+        return o
+
+
+def _zyx_euler(rot: np.ndarray) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) with R = Rz(yaw) · Ry(pitch) · Rx(roll)."""
+    pitch = math.asin(max(-1.0, min(1.0, -float(rot[2, 0]))))
+    roll = math.atan2(float(rot[2, 1]), float(rot[2, 2]))
+    yaw = math.atan2(float(rot[1, 0]), float(rot[0, 0]))
+    return roll, pitch, yaw
+
+
+def _resolve_params(robot: Any, overrides: dict[str, Any] | None) -> SimParameters:
+    if isinstance(robot, SimParameters):
+        if overrides:
+            raise BalluError("overrides apply to a Robot, not to SimParameters (use SimParameters.with_values)")
+        return robot
+    if isinstance(robot, str):
+        from ballu_rt.robot import load_robot
+
+        robot = load_robot(robot)
+    if overrides:
+        robot = robot.with_overrides(overrides)
+    return SimParameters.from_robot(robot)
