@@ -161,7 +161,7 @@ class SupervisedProcess:
         self.state = State.STARTING
         self.reason = "waiting for its first heartbeat" if self.spec.heartbeat else ""
         log.info("%s: started (pid %d)%s", self.name, self.popen.pid,
-                 f", restart {self.starts - 1}" if self.starts > 1 else "")
+                 f", start #{self.starts}" if self.starts > 1 else "")
         if not self.spec.heartbeat:
             self.mark_ready(now_s)
 

@@ -1,0 +1,40 @@
+"""`ballu-rt log info | plot`: what an MCAP log holds, and the pictures of a run from it."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("log", help="inspect and plot MCAP logs written by the logger node")
+    log_sub = p.add_subparsers(dest="log_command", metavar="ACTION", required=True)
+
+    q = log_sub.add_parser("info", help="channels, record counts, time range, rate and gaps of a log")
+    q.add_argument("paths", nargs="+", metavar="PATH", help=".mcap files or folders of them (rotated files)")
+    q.set_defaults(func=_info)
+
+    q = log_sub.add_parser("plot", help="plots of a run from its log (PNG files)")
+    q.add_argument("paths", nargs="+", metavar="PATH", help=".mcap files or folders of them")
+    q.add_argument("-o", "--out", default=None, help="output folder (default: <first path's folder>/plots)")
+    q.set_defaults(func=_plot)
+
+
+def _info(args: argparse.Namespace) -> int:
+    from ballu_rt.log.reader import read_log
+    from ballu_rt.log.summary import format_summary
+
+    print(format_summary(read_log(args.paths)))
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ballu_rt.log.plots import plot_log
+    from ballu_rt.log.reader import read_log
+
+    first = Path(args.paths[0])
+    out = Path(args.out) if args.out else (first if first.is_dir() else first.parent).parent / "plots"
+    for path in plot_log(read_log(args.paths), out):
+        print(path)
+    return 0

@@ -1,0 +1,155 @@
+"""Every malformed launch file is refused before anything starts, naming file, line and key."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from ballu_rt.errors import ConfigError
+from ballu_rt.supervisor.config import load_launch
+from ballu_rt.supervisor.restart_policy import Policy
+
+CHANNELS = """\
+channels:
+  clock: {kind: latest, fields: {sim_time_ns: int64}}
+  state: {kind: latest, fields: {x_m: float64}}
+  servo_cmd: {kind: latest, fields: {knee_cmd: "int32[2]"}}
+  teleop: {kind: latest, fields: {knee_cmd: "int32[2]"}}
+"""
+
+GOOD = """\
+namespace: test
+channels: channels.yaml
+clock: sim
+defaults:
+  restart: {policy: on-failure, backoff_s: 0.1}
+processes:
+  bridge:
+    command: [sleep, "5"]
+    heartbeat: false
+    after: [controller]
+    writes: [clock, state]
+    reads: [servo_cmd]
+  controller:
+    module: json.tool
+    heartbeat: false
+    rate_hz: 100
+    reads: [state, teleop]
+    writes: [servo_cmd]
+    restart: always
+    cpu_affinity: [0]
+external_writers: [teleop]
+"""
+
+
+def write(tmp_path: Path, text: str, channels: str = CHANNELS) -> Path:
+    (tmp_path / "channels.yaml").write_text(channels)
+    path = tmp_path / "launch.yaml"
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def error_of(tmp_path: Path, text: str) -> ConfigError:
+    with pytest.raises(ConfigError) as info:
+        load_launch(write(tmp_path, text))
+    return info.value
+
+
+def test_good_file_parses_in_dependency_order(tmp_path: Path) -> None:
+    cfg = load_launch(write(tmp_path, GOOD))
+    assert cfg.names == ["controller", "bridge"]  # controller first: bridge starts after it
+    ctrl = cfg.process("controller")
+    assert ctrl.restart.policy is Policy.ALWAYS and ctrl.restart.backoff_s == 0.1  # defaults merged
+    assert ctrl.cpu_affinity == (0,) and ctrl.rate_hz == 100.0 and ctrl.clock == "sim"
+    assert cfg.process("bridge").command == ("sleep", "5")
+    assert cfg.external_writers == ("teleop",)
+
+
+def test_shipped_launch_files_are_valid() -> None:
+    root = Path(__file__).resolve().parents[2] / "config"
+    for name in ("sim.yaml", "onboard.yaml", "offboard.yaml"):
+        if (root / name).exists():
+            load_launch(root / name)
+
+
+@pytest.mark.parametrize(("text", "line", "key", "words"), [
+    ("namespace: test\nprocesses: {a: {command: [true]\n", 3, None, "YAML syntax error"),
+    ("namespace: test\nprocesses:\n  a: {command: [sleep, '1']}\nrestrat: {}\n", 4, "restrat", "unknown key"),
+    ("namespace: test\nprocesses:\n  a:\n    command: [sleep, '1']\n    rate: 10\n", 5, "processes.a.rate",
+     "unknown key"),
+    ("namespace: test\nprocesses:\n  a:\n    command: [sleep, '1']\n    restart: {policy: sometimes}\n", 5,
+     "processes.a.restart.policy", "unknown restart policy"),
+    ("namespace: test\nprocesses:\n  a:\n    module: ballu_rt.no_such_node\n", 4, "processes.a.module",
+     "no Python module named 'ballu_rt.no_such_node'"),
+    ("namespace: test\nprocesses:\n  a:\n    command: [no-such-program-xyz]\n", 4, "processes.a.command",
+     "command not found"),
+    ("namespace: test\nprocesses:\n  a: {command: [sleep, '1']}\n  a: {command: [sleep, '2']}\n", 4,
+     "processes.a", "duplicate key (first at line 3)"),
+    ("namespace: test\nprocesses:\n  a: {command: [sleep, '1'], after: [b]}\n"
+     "  b: {command: [sleep, '1'], after: [c]}\n  c: {command: [sleep, '1'], after: [a]}\n", 3,
+     "processes.a.after", "dependency cycle: a -> b -> c -> a"),
+    ("namespace: test\nprocesses:\n  a:\n    command: [sleep, '1']\n    after: [ghost]\n", 5,
+     "processes.a.after[0]", "unknown process 'ghost'"),
+    ("namespace: test\nprocesses:\n  a: {command: [sleep, '1'], module: json}\n", 3, "processes.a",
+     "exactly one of 'module' or 'command'"),
+    ("namespace: test\nprocesses:\n  Bad-Name: {command: [sleep, '1']}\n", 3, "processes.Bad-Name",
+     "must match"),
+    ("namespace: test\nprocesses:\n  a:\n    command: [sleep, '1']\n    args: ['{rundir}']\n", 5,
+     "processes.a.args[0]", "unknown placeholder {rundir}"),
+    ("namespace: test\nprocesses:\n  a:\n    command: [sleep, '1']\n    rt_priority: 120\n", 5,
+     "processes.a.rt_priority", "1..99"),
+    ("namespace: test\nprocesses:\n  a:\n    command: [sleep, '1']\n    cpu_affinity: [4096]\n", 5,
+     "processes.a.cpu_affinity[0]", "does not exist"),
+    ("namespace: test\nprocesses:\n  a:\n    command: [sleep, '1']\n    stop_timeout_s: -1\n", 5,
+     "processes.a.stop_timeout_s", "must be > 0"),
+    ("processes:\n  a: {command: [sleep, '1']}\n", 1, None, "missing required key 'namespace'"),
+])
+def test_malformed_launch_files(tmp_path: Path, text: str, line: int, key: str | None, words: str) -> None:
+    err = error_of(tmp_path, text)
+    assert err.path == str(tmp_path / "launch.yaml")
+    assert err.line == line, str(err)
+    assert err.key == key, str(err)
+    assert words in str(err)
+
+
+CH = "namespace: test\nchannels: channels.yaml\nprocesses:\n"
+
+
+@pytest.mark.parametrize(("procs", "line", "key", "words"), [
+    # read by b, written by nobody
+    ("  a: {command: [sleep, '1'], heartbeat: false, writes: [state]}\n"
+     "  b:\n    command: [sleep, '1']\n    heartbeat: false\n    reads: [state, servo_cmd]\n", 8,
+     "processes.b.reads[1]", "channel 'servo_cmd' is read by 'b' but no process writes it"),
+    # two writers of one channel
+    ("  a: {command: [sleep, '1'], heartbeat: false, writes: [state]}\n"
+     "  b:\n    command: [sleep, '1']\n    heartbeat: false\n    writes: [state]\n", 8,
+     "processes.b.writes[0]", "already written by process 'a'"),
+    # a channel the table does not have
+    ("  a:\n    command: [sleep, '1']\n    heartbeat: false\n    writes: [stat]\n", 7,
+     "processes.a.writes[0]", "no channel named 'stat'"),
+])
+def test_channel_mistakes(tmp_path: Path, procs: str, line: int, key: str, words: str) -> None:
+    err = error_of(tmp_path, CH + procs)
+    assert (err.line, err.key) == (line, key), str(err)
+    assert words in str(err)
+
+
+def test_sim_clock_needs_a_clock_writer(tmp_path: Path) -> None:
+    err = error_of(tmp_path, "namespace: test\nchannels: channels.yaml\nclock: sim\nprocesses:\n"
+                             "  a: {command: [sleep, '1'], heartbeat: false}\n")
+    assert (err.line, err.key) == (3, "clock") and "no process writes the 'clock' channel" in str(err)
+
+
+def test_channels_file_errors_point_into_that_file(tmp_path: Path) -> None:
+    path = write(tmp_path, "namespace: test\nchannels: channels.yaml\nprocesses:\n  a: {command: [true]}\n",
+                 channels="channels:\n  clock: {kind: latest\n")
+    with pytest.raises(ConfigError) as info:
+        load_launch(path)
+    assert info.value.path == str(tmp_path / "channels.yaml")
+
+
+def test_missing_channel_table(tmp_path: Path) -> None:
+    err = error_of(tmp_path, "namespace: test\nchannels: nope.yaml\nprocesses:\n  a: {command: [true]}\n")
+    assert (err.line, err.key) == (2, "channels") and "channel table not found" in str(err)
