@@ -52,8 +52,9 @@ class Up:
         self.out_path = run_dir.parent / f"{run_dir.name}.supervisor.out"
         self.out = open(self.out_path, "wb")  # noqa: SIM115
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "ballu_rt.cli", "up", str(config), "-n", namespace, "--run-dir", str(run_dir),
-             "--no-progress", *(extra or [])], env=env, stdout=self.out, stderr=subprocess.STDOUT)
+            [sys.executable, "-m", "ballu_rt.cli", "up", str(config), "-n", namespace,
+             "--run-dir", str(run_dir), "--no-progress", *(extra or [])],
+            env=env, stdout=self.out, stderr=subprocess.STDOUT)
 
     def client(self) -> ControlClient:
         from ballu_rt.supervisor import paths
@@ -97,7 +98,8 @@ class Up:
         res = subprocess.run([sys.executable, "-m", "ballu_rt.cli", *args], env=self.env, capture_output=True,
                              text=True, timeout=60)
         if check and res.returncode != 0:
-            raise AssertionError(f"ballu-rt {' '.join(args)} failed ({res.returncode}):\n{res.stdout}{res.stderr}")
+            raise AssertionError(f"ballu-rt {' '.join(args)} failed ({res.returncode}):\n"
+                                 f"{res.stdout}{res.stderr}")
         return res
 
     def output(self) -> str:

@@ -1,4 +1,4 @@
-"""The supervisor with real child processes: restarts, start limit, stop, SIGKILL of itself, control socket."""
+"""The supervisor with real children: restarts, start limit, stop, SIGKILL of itself, control socket."""
 
 from __future__ import annotations
 
@@ -32,8 +32,10 @@ def test_kill9_of_a_child_is_restarted_after_its_backoff(launch) -> None:
     victim = up.wait_state("victim", "running")
     bystander = up.wait_state("bystander", "running")
     os.kill(victim["pid"], signal.SIGKILL)
-    after = wait_for(lambda: (p := up.proc_status("victim"))["state"] == "running" and p["pid"] != victim["pid"]
-                     and p, what="victim to be restarted")
+    def restarted() -> dict | None:
+        p = up.proc_status("victim")
+        return p if p["state"] == "running" and p["pid"] != victim["pid"] else None
+    after = wait_for(restarted, what="victim to be restarted")
     assert after["restarts"] == 1 and after["starts"] == 2
     assert up.proc_status("bystander")["pid"] == bystander["pid"]  # the others carry on
     log = Path(after["log"]).read_text()
@@ -135,8 +137,10 @@ def test_restart_and_logs_commands(launch) -> None:
     first = up.wait_state("talker", "running")
     wait_for(lambda: "hello from talker" in up.cli("logs", "-n", up.namespace, "talker").stdout)
     assert "restarting talker" in up.cli("restart", "-n", up.namespace, "talker").stdout
-    wait_for(lambda: (p := up.proc_status("talker"))["pid"] not in (None, first["pid"]) and p["state"] == "running",
-             what="the manual restart")
+    def restarted() -> bool:
+        p = up.proc_status("talker")
+        return p["pid"] not in (None, first["pid"]) and p["state"] == "running"
+    wait_for(restarted, what="the manual restart")
     assert up.proc_status("talker")["restarts"] == 0  # a requested restart is not a failure
     wait_for(lambda: up.cli("logs", "-n", up.namespace, "talker").stdout.count("\nhello from talker\n") == 2)
     bad = up.cli("restart", "-n", up.namespace, "nobody", check=False)
