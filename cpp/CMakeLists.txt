@@ -10,10 +10,45 @@ if(BALLU_SANITIZE)
   target_link_options(ballu_warnings INTERFACE -fsanitize=${_san})
 endif()
 
+# The shared-memory bus: headers in include/ballu/bus (hot paths inline), the rest in src/bus.
+add_library(ballu_bus STATIC
+  src/bus/layout.cpp
+  src/bus/process_identity.cpp
+  src/bus/segment.cpp
+  src/bus/bus.cpp
+)
+target_include_directories(ballu_bus PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(ballu_bus PUBLIC ballu_warnings)
+find_library(BALLU_LIBRT rt)
+if(BALLU_LIBRT)
+  target_link_libraries(ballu_bus PUBLIC ${BALLU_LIBRT})  # shm_open on glibc < 2.34
+endif()
+
+# The benchmark binary, called by `ballu-rt bench bus` (built with the Python module, and with the tests).
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/bench_bus.cpp)
+  add_executable(ballu_bench_bus bench/bench_bus.cpp)
+  target_link_libraries(ballu_bench_bus PRIVATE ballu_bus)
+  set(BALLU_HAVE_BENCH ON)
+endif()
+
 if(BALLU_BUILD_PYTHON)
   find_package(Python REQUIRED COMPONENTS Interpreter Development.Module)
   find_package(pybind11 CONFIG REQUIRED)
-  pybind11_add_module(_core bindings/module.cpp)
-  target_link_libraries(_core PRIVATE ballu_warnings)
+  pybind11_add_module(_core bindings/module.cpp bindings/bus_bindings.cpp)
+  target_link_libraries(_core PRIVATE ballu_bus ballu_warnings)
   install(TARGETS _core LIBRARY DESTINATION ballu_rt)
+  if(BALLU_HAVE_BENCH)
+    install(TARGETS ballu_bench_bus RUNTIME DESTINATION ballu_rt/bin)
+  endif()
+endif()
+
+if(BALLU_BUILD_TESTS)
+  enable_testing()
+  foreach(test layout claim seqlock ring futex segment)
+    add_executable(test_bus_${test} tests/bus/test_${test}.cpp)
+    target_link_libraries(test_bus_${test} PRIVATE ballu_bus)
+    target_include_directories(test_bus_${test} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
+    add_test(NAME bus.${test} COMMAND test_bus_${test})
+    set_tests_properties(bus.${test} PROPERTIES TIMEOUT 300)
+  endforeach()
 endif()

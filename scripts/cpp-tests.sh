@@ -9,7 +9,7 @@ run() {  # run NAME SANITIZERS
   cmake -S . -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DBALLU_BUILD_TESTS=ON -DBALLU_WERROR=ON \
     -DBALLU_SANITIZE="$2" >/dev/null
   cmake --build "$dir" -j "$jobs"
-  ctest --test-dir "$dir" --output-on-failure -j "$jobs"
+  ctest --test-dir "$dir/cpp" --output-on-failure -j "$jobs"  # tests live in cpp/ (enable_testing there)
 }
 run release ""
 run asan "address;undefined"

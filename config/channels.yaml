@@ -1,0 +1,107 @@
+# The bus's channel table: every channel of a robot namespace, its kind and its record fields.
+#
+#   kind: latest   one record (a seqlock): readers always get the newest. Commands, state, clock.
+#   kind: stream   a ring of `capacity` records: every reader reads every record in order, or is told exactly
+#                  how many it lost. Sensor samples and events.
+#   fields         name: dtype or "dtype[shape]"; dtypes: bool, int8..int64, uint8..uint64, float32, float64.
+#                  The order is the record's byte order (the C struct); units are in the names.
+# Timestamps in records are CLOCK_MONOTONIC ns (t_ns) unless named sim_*; every record also carries the
+# writer's publish time and a sequence number outside its fields. Changing this file changes the schema hash:
+# a running bus must be recreated (`ballu-rt bus remove NS`, or the supervisor's replace_stale) to pick it up.
+# The supervisor adds one heartbeat channel per node (node_<name>, see ballu_rt.node.heartbeat).
+channels:
+  # Simulated time. The simulator bridge writes it once per physics step; nodes on clock=sim step on it.
+  clock:
+    kind: latest
+    fields: {sim_time_ns: int64, step: int64, real_time_factor: float64}
+
+  # Knee servo commands (the only actuators): target angles, from the controller to the servo driver.
+  knee_cmd:
+    kind: latest
+    fields:
+      t_ns: int64                      # when the controller decided it
+      knee_target_rad: "float64[2]"    # left, right; 0 = straight, positive = bent
+      enable: bool                     # false: servos limp (the watchdog also disables on stale commands)
+
+  # What the servo driver actually sends to the PWM hardware (after limits and rate limiting).
+  servo_cmd:
+    kind: latest
+    fields:
+      t_ns: int64
+      pulse_us: "float64[2]"           # left, right pulse width
+      knee_cmd_seq: uint64             # the knee_cmd record this answers (0: none yet)
+      enabled: bool
+      watchdog_tripped: bool
+
+  # ISM330DHCX samples (pelvis IMU).
+  imu:
+    kind: stream
+    capacity: 1024
+    fields:
+      t_ns: int64                      # sample time
+      accel_mps2: "float32[3]"         # x, y, z in the IMU frame
+      gyro_rps: "float32[3]"
+      temp_c: float32
+      status: uint8                    # STATUS_REG bits: XLDA 0, GDA 1, TDA 2
+
+  # VL53L0X range samples (one sensor per foot).
+  tof:
+    kind: stream
+    capacity: 256
+    fields:
+      t_ns: int64
+      sensor: uint8                    # 0 = left foot, 1 = right foot
+      range_status: uint8              # device status, 11 = valid
+      range_m: float32
+
+  # AM4096 knee and hip encoders.
+  joint_enc:
+    kind: stream
+    capacity: 1024
+    fields:
+      t_ns: int64
+      angle_rad: "float64[4]"          # left hip, right hip, left knee, right knee
+      valid: "bool[4]"                 # SRCH bit clear and magnet in range
+
+  # Estimated robot state, from the estimator to the controller.
+  state:
+    kind: latest
+    fields:
+      t_ns: int64                      # the time the estimate is for
+      pelvis_pos_m: "float64[3]"       # world frame
+      pelvis_quat_wxyz: "float64[4]"
+      pelvis_vel_mps: "float64[3]"
+      pelvis_omega_rps: "float64[3]"
+      hip_rad: "float64[2]"            # left, right
+      knee_rad: "float64[2]"
+      hip_rate_rps: "float64[2]"
+      knee_rate_rps: "float64[2]"
+      foot_contact: "bool[2]"
+      valid: bool
+
+  # The simulator's ground truth (what `state` estimates), for evaluation and training data.
+  sim_truth:
+    kind: latest
+    fields:
+      sim_time_ns: int64
+      pelvis_pos_m: "float64[3]"
+      pelvis_quat_wxyz: "float64[4]"
+      pelvis_vel_mps: "float64[3]"
+      pelvis_omega_rps: "float64[3]"
+      hip_rad: "float64[2]"
+      knee_rad: "float64[2]"
+      hip_rate_rps: "float64[2]"
+      knee_rate_rps: "float64[2]"
+      foot_pos_m: "float64[2,3]"       # left, right foot centres, world frame
+      foot_contact: "bool[2]"
+
+  # Log-worthy events of any node (start, stop, fault, mode change), as short codes and text.
+  events:
+    kind: stream
+    capacity: 256
+    fields:
+      t_ns: int64
+      source_pid: int32
+      severity: uint8                  # 0 debug, 1 info, 2 warning, 3 error
+      code: uint16
+      text: "uint8[96]"                # UTF-8, NUL-padded

@@ -1,0 +1,121 @@
+// A `stream` channel: one writer, many readers, each reader with its own cursor reads every record in order
+// and is told exactly how many records it lost when the writer lapped it.
+//
+// Record n (n = 1, 2, ...) goes to slot (n - 1) % capacity; `head` is the newest whole record. A reader's
+// cursor is the number of the next record it wants. It never reads past head, and reads a slot through its
+// stamp (slot.hpp): a stamp other than 2 * cursor means record `cursor` was overwritten by record
+// cursor + k * capacity (or is being overwritten), so it is gone. The reader then counts it lost and jumps to
+// the oldest record that can still be whole. Every record number is therefore either delivered once, in order,
+// or counted in `lost` once: delivered + lost == the records published since the cursor started, exactly.
+//
+// A writer killed while writing record n leaves head == n - 1 and the slot stamped 2n + 1. Readers never read
+// record n (it is past head); a lapped reader that wanted record n - capacity from that slot correctly counts it
+// lost. The next writer writes record n into the same slot, as the dead one would have.
+#pragma once
+
+#include <algorithm>
+#include <cstddef>
+#include <cstdint>
+
+#include "ballu/bus/channel_control.hpp"
+#include "ballu/bus/clock.hpp"
+#include "ballu/bus/futex.hpp"
+#include "ballu/bus/slot.hpp"
+
+namespace ballu::bus {
+
+struct StreamCursor {
+  uint64_t next = 1;  // number of the next record to deliver
+  uint64_t lost = 0;  // records this reader lost so far
+};
+
+class StreamRing {
+ public:
+  StreamRing(ChannelControl* control, std::byte* slots, size_t slot_size, size_t record_size,
+             uint64_t capacity) noexcept
+      : control_(control), slots_(slots), slot_size_(slot_size), record_size_(record_size), capacity_(capacity) {}
+
+  // Writer only. `count` records, contiguous, record_size bytes each. Returns the last sequence number.
+  // Readers are woken once, after the last record.
+  uint64_t publish(const std::byte* records, size_t count, int64_t t_ns) noexcept {
+    uint64_t n = control_->head.load(std::memory_order_relaxed);  // we are the only writer
+    for (size_t i = 0; i < count; ++i) {
+      ++n;
+      slot_write(slot(n), n, t_ns, records + i * record_size_, record_size_);
+      control_->head.store(n, std::memory_order_release);
+    }
+    control_->last_write_ns.store(t_ns, std::memory_order_relaxed);
+    notify(control_->notify_word);
+    return n;
+  }
+
+  uint64_t head() const noexcept { return control_->head.load(std::memory_order_acquire); }
+  uint64_t capacity() const noexcept { return capacity_; }
+
+  // A cursor that delivers records published from now on, or the oldest still in the ring.
+  StreamCursor cursor_at_end() const noexcept { return StreamCursor{head() + 1, 0}; }
+  StreamCursor cursor_at_oldest() const noexcept { return StreamCursor{oldest(head()), 0}; }
+
+  uint64_t available(const StreamCursor& c) const noexcept {
+    const uint64_t h = head();
+    return h >= c.next ? h - c.next + 1 : 0;
+  }
+
+  // Copies up to `max` new records into out_records (record_size bytes each), their sequence numbers and
+  // timestamps into seqs / t_ns (either may be null). Returns the number copied; adds losses to c.lost and
+  // returns them in *lost_now.
+  size_t read(StreamCursor& c, std::byte* out_records, uint64_t* seqs, int64_t* t_ns, size_t max,
+              uint64_t* lost_now) noexcept {
+    uint64_t lost = 0;
+    size_t k = 0;
+    uint64_t h = head();
+    skip_to(c, std::max(c.next, oldest(h)), lost);
+    while (k < max && c.next <= h) {
+      int64_t t = 0;
+      const SlotRead r = slot_read(slot(c.next), c.next, out_records + k * record_size_, record_size_, &t);
+      if (r == SlotRead::kWhole) {
+        if (seqs != nullptr) seqs[k] = c.next;
+        if (t_ns != nullptr) t_ns[k] = t;
+        ++k;
+        ++c.next;
+      } else if (r == SlotRead::kOverwritten) {
+        h = head();
+        skip_to(c, std::max(c.next + 1, oldest(h)), lost);
+      } else {
+        break;  // not possible below head; be safe rather than spin
+      }
+    }
+    if (lost != 0) {
+      c.lost += lost;
+      control_->lost_total.fetch_add(lost, std::memory_order_relaxed);
+    }
+    if (lost_now != nullptr) *lost_now = lost;
+    return k;
+  }
+
+  // Blocks until a record past the cursor is published (or the deadline).
+  WaitStatus wait_new(const StreamCursor& c, int64_t deadline_ns) const {
+    return wait_until(control_->notify_word, [&] { return head() >= c.next; }, deadline_ns);
+  }
+
+ private:
+  // The oldest record that can still be whole when head is h.
+  uint64_t oldest(uint64_t h) const noexcept { return h >= capacity_ ? h - capacity_ + 1 : 1; }
+
+  static void skip_to(StreamCursor& c, uint64_t next, uint64_t& lost) noexcept {
+    if (next > c.next) {
+      lost += next - c.next;
+      c.next = next;
+    }
+  }
+
+  std::byte* slot(uint64_t n) const noexcept { return slots_ + ((n - 1) % capacity_) * slot_size_; }
+
+  ChannelControl* control_;
+  std::byte* slots_;
+  size_t slot_size_;
+  size_t record_size_;
+  uint64_t capacity_;
+};
+
+}  // namespace ballu::bus

@@ -1,0 +1,315 @@
+"""The bus from Python: a thin layer over the C++ core that speaks numpy structured records.
+
+    table = ChannelTable.load("config/channels.yaml")
+    bus = Bus.create("sim", table)            # or Bus.attach("sim", table)
+    with bus.writer("imu") as w:
+        w.write({"t_ns": 1, "accel_mps2": [0, 0, 9.81], "gyro_rps": [0, 0, 0]})
+    batch = bus.reader("imu", start="oldest").read_new()
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from ballu_rt._core import bus as _core
+from ballu_rt.bus.errors import InvalidInput
+from ballu_rt.bus.table import ChannelTable
+
+DEFAULT_SEGMENT_MODE = 0o660
+
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    """One record of a latest channel: its fields, its sequence number and its publish time."""
+
+    record: np.void
+    seq: int
+    t_ns: int  # CLOCK_MONOTONIC at publish
+
+    def __getitem__(self, field: str) -> Any:
+        return self.record[field]
+
+
+@dataclass(frozen=True, slots=True)
+class Batch:
+    """New records of a stream channel, in order; ``lost`` records were overwritten before they were read."""
+
+    records: np.ndarray
+    seqs: np.ndarray
+    t_ns: np.ndarray
+    lost: int
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+
+def _bad(message: str, channel: str, field: str | None = None) -> InvalidInput:
+    err = InvalidInput(message)
+    err.channel, err.field = channel, field
+    return err
+
+
+class Bus:
+    """A robot namespace's shared-memory segment (``/dev/shm/ballu.<namespace>``)."""
+
+    def __init__(self, core: _core.Bus, namespace: str, table: ChannelTable) -> None:
+        self._core = core
+        self.namespace = namespace
+        self.table = table
+
+    @classmethod
+    def create(cls, namespace: str, table: ChannelTable, replace_stale: bool = False,
+               mode: int = DEFAULT_SEGMENT_MODE) -> Bus:
+        """Create the segment. SegmentExists if one exists, unless it is stale (creator dead) and
+        ``replace_stale`` is set."""
+        return cls(_core.Bus.create(namespace, table._core, replace_stale, mode), namespace, table)
+
+    @classmethod
+    def attach(cls, namespace: str, table: ChannelTable | None = None) -> Bus:
+        """Attach to an existing segment. With ``table``, a different schema raises SchemaMismatch naming the
+        channel and field; without, the table is read from the segment itself."""
+        core = _core.Bus.attach(namespace, table._core if table is not None else None)
+        return cls(core, namespace, table if table is not None else ChannelTable(core.table, "<segment>"))
+
+    @staticmethod
+    def remove(namespace: str) -> None:
+        """Unlink the segment (processes attached to it keep their mapping and see ``removed``)."""
+        _core.Bus.remove(namespace)
+
+    @staticmethod
+    def probe(namespace: str) -> dict[str, Any]:
+        """A segment's state without attaching: exists, complete, creator_pid, creator_alive, ..."""
+        return _core.Bus.probe(namespace)
+
+    @staticmethod
+    def exists(namespace: str) -> bool:
+        return bool(_core.Bus.probe(namespace)["exists"])
+
+    @staticmethod
+    def path(namespace: str) -> str:
+        return _core.Bus.path(namespace)
+
+    # -- queries -----------------------------------------------------------------------------------------
+    def channels(self) -> list[str]:
+        return self.table.channels()
+
+    def dtype(self, channel: str) -> np.dtype:
+        return self.table.dtype(channel)
+
+    def info(self) -> list[dict[str, Any]]:
+        """Per channel: name, kind, capacity, record_size, seq, last_write_ns, writer_pid, writer_alive,
+        lost_total (records lost by all readers together), takeovers."""
+        return self._core.info()
+
+    def header(self) -> dict[str, Any]:
+        return self._core.header()
+
+    @property
+    def removed(self) -> bool:
+        """True once the segment was removed (a new bus of this namespace would be a different segment)."""
+        return self._core.removed
+
+    # -- endpoints ---------------------------------------------------------------------------------------
+    def writer(self, channel: str) -> Writer:
+        """Claim the channel for this process (WriterBusy if a live other process holds it)."""
+        dtype = self.table.dtype(channel)
+        return Writer(self._core.writer(channel), channel, dtype)
+
+    def reader(self, channel: str, start: Literal["now", "oldest"] = "now") -> LatestReader | StreamReader:
+        """A reader: LatestReader for latest channels, StreamReader (own cursor) for streams."""
+        info = self.table.channel(channel)
+        if info.kind == "latest":
+            return LatestReader(self._core.latest_reader(channel), channel, self.table.dtype(channel))
+        if start not in ("now", "oldest"):
+            raise _bad(f"start must be 'now' or 'oldest', got {start!r}", channel)
+        return StreamReader(self._core.stream_reader(channel, start == "oldest"), channel, info.capacity,
+                            self.table.dtype(channel))
+
+    def close(self) -> None:
+        """Drop this handle (the mapping goes once no writer or reader uses it)."""
+
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"Bus({self.namespace!r}, {len(self.table)} channels)"
+
+
+class Writer:
+    """The one writer of a channel. ``write`` accepts a record of the channel's dtype or a dict of fields."""
+
+    __slots__ = ("_core", "channel", "dtype")
+
+    def __init__(self, core: _core.Writer, channel: str, dtype: np.dtype) -> None:
+        self._core, self.channel, self.dtype = core, channel, dtype
+
+    def write(self, record: Any) -> int:
+        """Publish one record; returns its sequence number."""
+        if type(record) is np.ndarray and record.dtype is self.dtype and record.size == 1:
+            return self._core.write(record)  # fast path: the exact dtype object from bus.dtype()
+        return self._core.write(self._as_records(record, single=True))
+
+    def write_many(self, records: Any) -> int:
+        """Publish records in order (streams: readers are woken once); returns the last sequence number."""
+        return self._core.write_many(self._as_records(records, single=False))
+
+    def new_record(self) -> np.ndarray:
+        """A zeroed record (0-d array) to fill in and write."""
+        return np.zeros((), self.dtype)
+
+    def close(self) -> None:
+        """Release the writer claim (another process may then write)."""
+        self._core.close()
+
+    @property
+    def previous_pid(self) -> int:
+        """Non-zero when this writer took over the claim of a dead writer (that process's pid)."""
+        return self._core.previous_pid
+
+    def __enter__(self) -> Writer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _as_records(self, value: Any, single: bool) -> np.ndarray:
+        if isinstance(value, Mapping):
+            if not single:
+                raise _bad("write_many takes an array of records, not a dict", self.channel)
+            return self._from_dict(value)
+        if isinstance(value, np.void | np.ndarray) and value.dtype.names is not None:
+            self._check_dtype(value.dtype)
+            arr = np.ascontiguousarray(value)
+            if single and arr.size != 1:
+                raise _bad(f"channel {self.channel!r}: write takes one record, got an array of shape "
+                           f"{arr.shape} (use write_many)", self.channel)
+            return arr
+        raise _bad(f"channel {self.channel!r}: expected a record of dtype {self.dtype} or a dict of fields, "
+                   f"got {type(value).__name__}", self.channel)
+
+    def _check_dtype(self, dtype: np.dtype) -> None:
+        if dtype == self.dtype:
+            return
+        want = self.dtype.fields
+        have = dtype.fields or {}
+        for name, (ftype, offset, *_rest) in want.items():
+            if name not in have:
+                raise _bad(f"channel {self.channel!r}: the record has no field {name!r}", self.channel, name)
+            htype, hoffset, *_ = have[name]
+            if htype != ftype or hoffset != offset:
+                raise _bad(f"channel {self.channel!r} field {name!r}: the record has {htype} at offset "
+                           f"{hoffset}, the channel {ftype} at offset {offset}", self.channel, name)
+        extra = [n for n in have if n not in want]
+        if extra:
+            raise _bad(f"channel {self.channel!r}: the record has an unknown field {extra[0]!r}",
+                       self.channel, extra[0])
+        raise _bad(f"channel {self.channel!r}: the record's layout differs (itemsize {dtype.itemsize}, the "
+                   f"channel's {self.dtype.itemsize})", self.channel)
+
+    def _from_dict(self, values: Mapping[str, Any]) -> np.ndarray:
+        rec = np.zeros((), self.dtype)
+        fields = self.dtype.fields
+        for name in values:
+            if name not in fields:
+                raise _bad(f"channel {self.channel!r}: unknown field {name!r} (fields: {', '.join(fields)})",
+                           self.channel, name)
+        for name, (ftype, *_rest) in fields.items():
+            if name not in values:
+                raise _bad(f"channel {self.channel!r}: field {name!r} is missing (a record sets every field)",
+                           self.channel, name)
+            shape = ftype.shape
+            base = ftype.base
+            try:
+                value = np.asarray(values[name])
+            except (TypeError, ValueError) as err:
+                raise _bad(f"channel {self.channel!r} field {name!r}: {err}", self.channel, name) from None
+            if value.shape != shape:
+                raise _bad(f"channel {self.channel!r} field {name!r}: expected shape {shape}, "
+                           f"got {value.shape}", self.channel, name)
+            if not np.can_cast(value.dtype, base, casting="same_kind") and not (
+                    value.dtype.kind in "iub" and base.kind in "iu"):
+                raise _bad(f"channel {self.channel!r} field {name!r}: cannot store {value.dtype} values in a "
+                           f"{base} field", self.channel, name)
+            if base.kind in "iu" and value.size and value.dtype.kind in "iu":
+                info = np.iinfo(base)
+                if value.min() < info.min or value.max() > info.max:
+                    raise _bad(f"channel {self.channel!r} field {name!r}: value out of range for {base}",
+                               self.channel, name)
+            rec[name] = value
+        return rec
+
+
+class LatestReader:
+    """Reads a latest channel: the newest whole record, or waits for a newer one."""
+
+    __slots__ = ("_core", "channel", "dtype")
+    kind = "latest"
+
+    def __init__(self, core: _core.LatestReader, channel: str, dtype: np.dtype) -> None:
+        self._core, self.channel, self.dtype = core, channel, dtype
+
+    def read(self) -> Sample | None:
+        """The newest record (even if already seen); None if the channel was never written. Never blocks."""
+        buf = np.empty((), self.dtype)
+        got = self._core.read_into(buf)
+        if got is None:
+            return None
+        return Sample(buf[()], got[0], got[1])
+
+    def read_new(self) -> Sample | None:
+        """The newest record if it is newer than the last one this reader returned, else None."""
+        return self.read() if self._core.has_new else None
+
+    def wait(self, timeout_s: float | None = None) -> Sample | None:
+        """Block (GIL released) until a record newer than the last one returned is published; None on timeout.
+        ``timeout_s=None`` waits forever (Ctrl-C still interrupts)."""
+        if not self._core.has_new and not self._core.wait(timeout_s):
+            return None
+        return self.read()
+
+    @property
+    def last_seq(self) -> int:
+        """Sequence number of the last record returned (0: none yet)."""
+        return self._core.last_seq
+
+
+class StreamReader:
+    """Reads a stream channel with its own cursor: every record in order, or an exact count of lost ones."""
+
+    __slots__ = ("_core", "capacity", "channel", "dtype")
+    kind = "stream"
+
+    def __init__(self, core: _core.StreamReader, channel: str, capacity: int, dtype: np.dtype) -> None:
+        self._core, self.channel, self.capacity, self.dtype = core, channel, capacity, dtype
+
+    def read_new(self, max_records: int | None = None) -> Batch:
+        """All records published since the last call (at most ``max_records``); may be empty."""
+        limit = self.capacity if max_records is None else max(0, int(max_records))
+        records, seqs, t_ns, lost = self._core.read(self.dtype, limit)
+        return Batch(records, seqs, t_ns, lost)
+
+    def wait(self, timeout_s: float | None = None, max_records: int | None = None) -> Batch | None:
+        """Block (GIL released) until at least one new record, then read them; None on timeout."""
+        if not self._core.available and not self._core.wait(timeout_s):
+            return None
+        return self.read_new(max_records)
+
+    @property
+    def lost(self) -> int:
+        """Records this reader lost in total."""
+        return self._core.lost
+
+    @property
+    def available(self) -> int:
+        return self._core.available
+
+    @property
+    def next_seq(self) -> int:
+        return self._core.next_seq

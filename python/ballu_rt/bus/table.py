@@ -1,0 +1,222 @@
+"""The channel table: which channels a bus has, their kind and their record fields.
+
+Parsed from YAML (``config/channels.yaml``) with file/line/key in every error; validated and laid out by the
+C++ core, which computes every offset. The numpy dtype of a channel is built here from those offsets, so a
+record is the same bytes in numpy and in the C struct.
+
+    channels:
+      imu: {kind: stream, capacity: 1024, fields: {t_ns: int64, accel_mps2: "float32[3]"}}
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ballu_rt._core import bus as _core
+from ballu_rt.bus.errors import InvalidInput
+from ballu_rt.config.located_yaml import LocatedDict, load_yaml
+from ballu_rt.errors import ConfigError
+
+_CHANNEL_KEYS = frozenset({"kind", "capacity", "fields", "doc"})
+
+
+@dataclass(frozen=True, slots=True)
+class FieldInfo:
+    name: str
+    dtype: str  # "float32", ...
+    shape: tuple[int, ...]
+    offset: int
+    size: int
+
+    @property
+    def type_text(self) -> str:
+        return self.dtype + (f"[{','.join(map(str, self.shape))}]" if self.shape else "")
+
+
+@dataclass(frozen=True, slots=True)
+class ChannelInfo:
+    name: str
+    kind: str  # "latest" | "stream"
+    capacity: int
+    record_size: int
+    fields: tuple[FieldInfo, ...]
+
+
+class ChannelTable:
+    """A validated channel table. Equal tables have equal ``schema_hash``."""
+
+    def __init__(self, core: _core.Table, source: str = "<table>") -> None:
+        self._core = core
+        self.source = source
+        self._channels: dict[str, ChannelInfo] = {}
+        self._dtypes: dict[str, np.dtype] = {}
+        for ch in core.channels():
+            fields = tuple(FieldInfo(n, d, tuple(s), o, z) for n, d, s, o, z in ch["fields"])
+            info = ChannelInfo(ch["name"], ch["kind"], ch["capacity"], ch["record_size"], fields)
+            self._channels[info.name] = info
+            self._dtypes[info.name] = np.dtype({
+                "names": [f.name for f in fields],
+                "formats": [(np.dtype(f.dtype), f.shape) if f.shape else np.dtype(f.dtype) for f in fields],
+                "offsets": [f.offset for f in fields],
+                "itemsize": info.record_size,
+            })
+
+    # -- construction -------------------------------------------------------------------------------------
+    @classmethod
+    def load(cls, path: str | Path) -> ChannelTable:
+        """Load a channel table YAML file; errors name the file, line and key."""
+        data = load_yaml(path)
+        return cls.from_dict(data, source=str(path))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "<dict>") -> ChannelTable:
+        """From ``{"channels": {name: {kind, capacity?, fields: {field: "dtype[shape]"}}}}``."""
+        where = _Locator(source)
+        if not isinstance(data, Mapping):
+            raise ConfigError("expected a mapping with a 'channels' key", path=source)
+        where.check_keys(data, {"channels"}, {"channels"}, "")
+        channels = data["channels"]
+        if not isinstance(channels, Mapping) or not channels:
+            raise where.error(data, "channels", "expected a non-empty mapping of channel name to channel")
+        specs = []
+        for name, ch in channels.items():
+            key = f"channels.{name}"
+            if not isinstance(name, str):
+                raise where.error(channels, name, "a channel name must be a string")
+            if not isinstance(ch, Mapping):
+                raise where.error(channels, name, "expected a mapping with kind and fields")
+            where.check_keys(ch, _CHANNEL_KEYS, {"kind", "fields"}, key)
+            kind = ch["kind"]
+            if kind not in ("latest", "stream"):
+                raise where.error(ch, "kind", f"kind must be 'latest' or 'stream', got {kind!r}", key)
+            if kind == "stream":
+                if "capacity" not in ch:
+                    raise where.error(ch, None, f"missing required key '{key}.capacity' (ring size)", key)
+                capacity = ch["capacity"]
+                if not isinstance(capacity, int) or isinstance(capacity, bool) or capacity < 2:
+                    raise where.error(ch, "capacity", f"expected an integer >= 2, got {capacity!r}", key)
+            else:
+                if "capacity" in ch:
+                    raise where.error(ch, "capacity", "a latest channel holds one record: no capacity", key)
+                capacity = 0
+            fields = ch["fields"]
+            if not isinstance(fields, Mapping) or not fields:
+                raise where.error(ch, "fields", "expected a non-empty mapping of field name to dtype", key)
+            flist = []
+            for fname, ftype in fields.items():
+                if not isinstance(ftype, str):
+                    raise where.error(fields, fname, f"expected a dtype such as float32 or \"float32[3]\", "
+                                      f"got {ftype!r}", f"{key}.fields")
+                flist.append((str(fname), ftype))
+            specs.append((name, kind, capacity, flist))
+        try:
+            core = _core.Table(specs)
+        except InvalidInput as err:
+            raise where.locate(channels, err) from None
+        return cls(core, source)
+
+    @classmethod
+    def parse_canonical(cls, text: str, source: str = "<segment>") -> ChannelTable:
+        return cls(_core.Table.parse(text), source)
+
+    # -- queries -----------------------------------------------------------------------------------------
+    def channels(self) -> list[str]:
+        return list(self._channels)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._channels
+
+    def __len__(self) -> int:
+        return len(self._channels)
+
+    def channel(self, name: str) -> ChannelInfo:
+        try:
+            return self._channels[name]
+        except KeyError:
+            raise self._unknown(name) from None
+
+    def dtype(self, name: str) -> np.dtype:
+        """The numpy structured dtype of a channel's record (the same bytes as its C struct)."""
+        try:
+            return self._dtypes[name]
+        except KeyError:
+            raise self._unknown(name) from None
+
+    @property
+    def schema_hash(self) -> int:
+        return self._core.schema_hash
+
+    @property
+    def canonical_text(self) -> str:
+        return self._core.canonical_text
+
+    @property
+    def segment_size(self) -> int:
+        return self._core.segment_size
+
+    def to_dict(self) -> dict[str, Any]:
+        """The YAML form of this table (round-trips through ``from_dict``)."""
+        out: dict[str, Any] = {}
+        for ch in self._channels.values():
+            entry: dict[str, Any] = {"kind": ch.kind}
+            if ch.kind == "stream":
+                entry["capacity"] = ch.capacity
+            entry["fields"] = {f.name: f.type_text for f in ch.fields}
+            out[ch.name] = entry
+        return {"channels": out}
+
+    def _unknown(self, name: str) -> InvalidInput:
+        err = InvalidInput(f"unknown channel {name!r} (the table has: {', '.join(self._channels)})")
+        err.channel = name
+        return err
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, ChannelTable) and other.canonical_text == self.canonical_text
+
+    def __hash__(self) -> int:
+        return hash(self.canonical_text)
+
+    def __repr__(self) -> str:
+        return f"ChannelTable({len(self)} channels from {self.source}, schema {self.schema_hash:016x})"
+
+
+class _Locator:
+    """Turns a problem with a (Located)dict into a ConfigError that names file, line and key."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def error(self, mapping: Any, key: Any, message: str, prefix: str = "") -> ConfigError:
+        if isinstance(mapping, LocatedDict):
+            return mapping.error(key, message)
+        dotted = ".".join(str(p) for p in (prefix, key) if p not in (None, ""))
+        return ConfigError(message, path=self.source, key=dotted or None)
+
+    def check_keys(self, mapping: Any, allowed: set[str] | frozenset[str],
+                   required: set[str] | frozenset[str], prefix: str) -> None:
+        if isinstance(mapping, LocatedDict):
+            mapping.check_keys(allowed, required)
+            return
+        for key in mapping:
+            if key not in allowed:
+                raise self.error(mapping, key, f"unknown key (expected one of: {', '.join(sorted(allowed))})",
+                                 prefix)
+        for key in sorted(required):
+            if key not in mapping:
+                dotted = ".".join(filter(None, [prefix, key]))
+                raise self.error(mapping, None, f"missing required key '{dotted}'", prefix)
+
+    def locate(self, channels: Mapping[str, Any], err: InvalidInput) -> ConfigError:
+        """Place an error of the C++ validation at the channel / field it names."""
+        ch = channels.get(err.channel) if err.channel else None
+        fields = ch.get("fields") if ch is not None else None
+        if err.field and isinstance(fields, Mapping) and err.field in fields:
+            return self.error(ch["fields"], err.field, str(err), f"channels.{err.channel}.fields")
+        if ch is not None:
+            return self.error(channels, err.channel, str(err), "channels")
+        return ConfigError(str(err), path=self.source)
