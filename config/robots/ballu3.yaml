@@ -87,7 +87,7 @@ servos:                              # KST X08+ (§2.2.7: stronger than BALLU2's
   arm_length_m: 0.016                # r_m, estimated: a public BALLU model's motor-arm tie point (16 mm)
   range_deg: [0.0, 180.0]            # θ_m of A.1 (θ_m = π − θ_4); 0 = arm points to the knee = tendon longest
   relaxed_command_deg: 0.0           # binary command "straight": knee at tendons.knee_angle_at_relaxed_servo_deg
-  bent_command_deg: 80.0             # binary command "bent": knee ≈ 66° by the four-bar (notes: 60–75° walks)
+  bent_command_deg: 80.0             # binary command "bent": knee ≈ 63° by the four-bar (notes: 60–75° walks)
 
 drag:                                # §2.3.3.2: one force along heading X, F = −C_x(pitch, yaw)·v_x
   linear_coefficient_ns_per_m: 0.2   # estimated: notes: C = 0.2 gives a mean drag ≈ 5.5 % of the 55 gf net weight

@@ -27,12 +27,12 @@ def test_loop_closes(four_bar: FourBar) -> None:
 
 
 def test_relaxed_servo_holds_the_rest_angle_and_pulling_bends_the_knee(four_bar: FourBar) -> None:
-    robot = load_robot("ballu2")
+    robot = load_robot("ballu2")  # both robots share the tendon geometry
     assert four_bar.knee_angle(0.0) == pytest.approx(robot.tendons.knee_angle_at_relaxed_servo_rad, abs=1e-12)
     knee = four_bar.knee_angle(SERVO)
     assert np.all(np.diff(knee) > 0)
     assert np.all(np.sin(four_bar.position(SERVO).theta2) > 0)  # F inside the bent knee
-    assert np.degrees(four_bar.knee_angle(np.radians(80.0))) == pytest.approx(66.0, abs=3.0)
+    assert np.degrees(four_bar.knee_angle(np.radians(80.0))) == pytest.approx(63.2, abs=0.1)  # the yaml says
 
 
 def test_velocity_is_the_derivative_of_position(four_bar: FourBar) -> None:
