@@ -156,7 +156,7 @@ def build_mjcf(robot, mode: str = "2d", *, drag: bool = True, timestep_s: float 
     xml = f"""<mujoco model={quoteattr(f"{p.name}_{mode}")}>
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{_f(timestep_s)}" integrator="{integrator}" gravity="0 0 {_f(-g)}" cone="elliptic"/>
-  <visual><global offwidth="640" offheight="480"/><quality shadowsize="1024"/></visual>
+  <visual><global offwidth="640" offheight="480"/><quality shadowsize="0"/></visual>
   <default>
     <geom contype="0" conaffinity="0" rgba="0.55 0.55 0.62 1"/>
   </default>

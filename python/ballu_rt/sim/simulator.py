@@ -283,6 +283,17 @@ class BalluSim:
             out.append(tension)
         return out[0], out[1]
 
+    def drag_force_N(self) -> float:
+        """Signed drag force along the balloon's heading X (negative = pushing backward), 0 without drag."""
+        if self._drag is None:
+            return 0.0
+        return float(self.data.actuator_force[self._drag])
+
+    @property
+    def leg_length_m(self) -> float:
+        """Straight leg, hip to foot tip (femur + tibia)."""
+        return self.params.femur_length_m + self.params.tibia_length_m
+
     def pelvis_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """(position, rotation matrix) of the pelvis in the world."""
         return self.data.xpos[self._pelvis].copy(), self.data.xmat[self._pelvis].reshape(3, 3).copy()

@@ -1,0 +1,69 @@
+"""``ballu-rt sim``: run the MuJoCo simulator of BALLU (walk with a controller, dump the MJCF)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from ballu_rt.errors import BalluError
+
+
+def _parse_overrides(items: list[str]) -> dict[str, str]:
+    overrides = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise BalluError(f"--set expects KEY=VALUE (e.g. pelvis.mass_kg=+6.4%), got {item!r}")
+        overrides[key.strip()] = value.strip()
+    return overrides
+
+
+def _walk(args: argparse.Namespace) -> int:
+    from ballu_rt.sim.walk import run_walk
+
+    summary = run_walk(args.out, robot=args.robot, mode=args.mode, duration_s=args.duration,
+                       controller=args.controller, seed=args.seed, overrides=_parse_overrides(args.set),
+                       trace_format=args.trace_format, video=not args.no_video, fps=args.fps, progress=True)
+    keys = ("distance_m", "mean_forward_speed_after_12s_m_per_s", "pelvis_height_after_12s_m", "sink_down_events",
+            "lateral_drift_m", "heading_change_deg")
+    print(json.dumps({k: summary[k] for k in keys if k in summary}, indent=2))
+    print(f"wrote {args.out}/summary.json, {', '.join(str(v) for v in summary['files'].values())}")
+    return 0
+
+
+def _xml(args: argparse.Namespace) -> int:
+    from ballu_rt.robot import load_robot
+    from ballu_rt.sim.mjcf import build_mjcf
+
+    robot = load_robot(args.robot)
+    overrides = _parse_overrides(args.set)
+    if overrides:
+        robot = robot.with_overrides(overrides)
+    print(build_mjcf(robot, args.mode, drag=not args.no_drag), end="")
+    return 0
+
+
+def register(subparsers) -> None:
+    sim = subparsers.add_parser("sim", help="MuJoCo simulator of BALLU")
+    sub = sim.add_subparsers(dest="sim_command", metavar="SUBCOMMAND", required=True)
+
+    walk = sub.add_parser("walk", help="walk with a controller; write summary.json, trace, plots and video")
+    walk.add_argument("--controller", default="pattern", choices=["pattern"])
+    walk.add_argument("--mode", default="2d", choices=["2d", "3d"])
+    walk.add_argument("--duration", type=float, default=30.0, metavar="S", help="simulated seconds (default 30)")
+    walk.add_argument("--out", required=True, metavar="DIR")
+    walk.add_argument("--robot", default="ballu2", help="robot file name in config/robots (default ballu2)")
+    walk.add_argument("--seed", type=int, default=None, help="random start state (default: nominal standing)")
+    walk.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                      help="override a robot parameter, e.g. --set pelvis.mass_kg=+6.4%% (repeatable)")
+    walk.add_argument("--trace-format", default="npz", choices=["npz", "csv"])
+    walk.add_argument("--no-video", action="store_true", help="skip the offscreen video")
+    walk.add_argument("--fps", type=int, default=None, help="video frame rate (default 8)")
+    walk.set_defaults(func=_walk)
+
+    xml = sub.add_parser("xml", help="print the MJCF model generated from a robot file")
+    xml.add_argument("--robot", default="ballu2")
+    xml.add_argument("--mode", default="2d", choices=["2d", "3d"])
+    xml.add_argument("--no-drag", action="store_true")
+    xml.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    xml.set_defaults(func=_xml)

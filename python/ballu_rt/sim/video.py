@@ -1,0 +1,67 @@
+"""Offscreen rendering of a recorded run (``MUJOCO_GL=egl``): MP4 through imageio-ffmpeg, GIF as fallback.
+
+Rendering replays the trace's ``qpos`` in the model, so it can run after the simulation (or in another process:
+Mesa's EGL and torch must not be loaded in the wrong order in one process, see notes/modeling.md).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+#: Low frame rate and resolution keep a 30 s video to a few seconds of software (llvmpipe) rendering.
+DEFAULT_FPS = 8
+DEFAULT_SIZE = (256, 192)
+
+
+def render_frames(model, qpos: np.ndarray, times_s: np.ndarray, *, fps: int = DEFAULT_FPS,
+                  size: tuple[int, int] = DEFAULT_SIZE, progress: bool = False):
+    """Yield RGB frames (H×W×3 uint8) at ``fps``, a camera tracking the pelvis from the side."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco
+
+    width, height = size
+    data = mujoco.MjData(model)
+    renderer = mujoco.Renderer(model, height=height, width=width)
+    camera = mujoco.MjvCamera()
+    camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+    camera.trackbodyid = model.body("pelvis").id
+    camera.distance, camera.elevation, camera.azimuth = 3.2, -12.0, 90.0
+    frame_times = np.arange(times_s[0], times_s[-1] + 1e-9, 1.0 / fps)
+    indices = np.searchsorted(times_s, frame_times).clip(0, len(times_s) - 1)
+    iterator = indices
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(indices, desc="render", unit="frame", leave=False)
+    try:
+        for i in iterator:
+            data.qpos[:] = qpos[i]
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_camlight(model, data)
+            renderer.update_scene(data, camera)
+            yield renderer.render().copy()
+    finally:
+        renderer.close()
+
+
+def write_video(model, qpos: np.ndarray, times_s: np.ndarray, out_stem: str | Path, *, fps: int = DEFAULT_FPS,
+                size: tuple[int, int] = DEFAULT_SIZE, progress: bool = False) -> Path:
+    """Write ``out_stem``.mp4 (or ``.gif`` if no ffmpeg is available); return the file written."""
+    import imageio.v2 as imageio
+
+    out_stem = Path(out_stem)
+    frames = render_frames(model, qpos, times_s, fps=fps, size=size, progress=progress)
+    try:
+        import imageio_ffmpeg  # noqa: F401
+
+        path = out_stem.with_suffix(".mp4")
+        with imageio.get_writer(path, fps=fps, codec="libx264", quality=6, macro_block_size=8) as writer:
+            for frame in frames:
+                writer.append_data(frame)
+    except ImportError:
+        path = out_stem.with_suffix(".gif")
+        imageio.mimsave(path, list(frames), duration=1.0 / fps)
+    return path

@@ -1,0 +1,80 @@
+"""One walking run from start to files: simulate with a controller, record, summarize, plot, render."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from ballu_rt.errors import BalluError
+from ballu_rt.sim.metrics import summarize
+from ballu_rt.sim.simulator import BalluSim, InitialState
+from ballu_rt.sim.trace import Trace
+
+CONTROLLERS = ("pattern",)
+
+
+def make_controller(name: str, **kwargs: Any) -> Callable[[float, dict[str, float]], tuple[int, int]]:
+    """A controller: (time, observation) -> knee commands."""
+    if name == "pattern":
+        from ballu_rt.control.pattern import PatternGenerator
+
+        gen = PatternGenerator(**kwargs)
+        return lambda t, obs: gen(t)
+    raise BalluError(f"unknown controller {name!r} (available: {', '.join(CONTROLLERS)})")
+
+
+def simulate(sim: BalluSim, controller: Callable[[float, dict[str, float]], tuple[int, int]], duration_s: float,
+             *, seed: int | None = None, initial: InitialState | None = None, progress: bool = False) -> Trace:
+    """Reset ``sim`` and run ``controller`` for ``duration_s``; return the recorded trace."""
+    obs = sim.reset(seed=seed, initial=initial)
+    trace = Trace(mode=sim.mode, robot=sim.params.name, control_period_s=sim.control_period_s)
+    trace.record(sim)
+    steps = round(duration_s / sim.control_period_s)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=steps, desc=f"sim {sim.mode}", unit="step", leave=False)
+    for _ in range(steps):
+        obs = sim.step(controller(sim.time_s, obs))
+        trace.record(sim)
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    return trace
+
+
+def run_walk(out_dir: str | Path, *, robot: str = "ballu2", mode: str = "2d", duration_s: float = 30.0,
+             controller: str = "pattern", seed: int | None = None, overrides: dict[str, Any] | None = None,
+             initial: InitialState | None = None, trace_format: str = "npz", video: bool = True,
+             fps: int | None = None, progress: bool = True) -> dict:
+    """Run and write ``summary.json``, the trace, the figures and the video into ``out_dir``."""
+    if trace_format not in ("npz", "csv"):
+        raise BalluError(f"trace format must be npz or csv, got {trace_format!r}")
+    if duration_s <= 0:
+        raise BalluError(f"duration must be positive, got {duration_s}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    sim = BalluSim(robot, mode, overrides=overrides)
+    trace = simulate(sim, make_controller(controller), duration_s, seed=seed, initial=initial, progress=progress)
+    columns = trace.as_dict()
+    summary = summarize(columns, leg_length_m=sim.leg_length_m, mode=mode)
+    summary.update(robot=robot, controller=controller, seed=seed, overrides=dict(overrides or {}),
+                   control_period_s=sim.control_period_s, timestep_s=float(sim.model.opt.timestep))
+    files = {"trace": str((trace.save_npz(out / "trace.npz") if trace_format == "npz"
+                           else trace.save_csv(out / "trace.csv")).name)}
+    from ballu_rt.sim.plots import plot_walk
+
+    files["plots"] = [p.name for p in plot_walk(columns, out, title=f"({robot}, {mode}, {controller})")]
+    if video:
+        from ballu_rt.sim.video import DEFAULT_FPS, write_video
+
+        path = write_video(sim.model, trace.qpos, columns["time_s"], out / "walk", fps=fps or DEFAULT_FPS,
+                           progress=progress)
+        files["video"] = path.name
+    summary["files"] = files
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
