@@ -10,7 +10,7 @@
 # a running bus must be recreated (`ballu-rt bus remove NS`, or the supervisor's replace_stale) to pick it up.
 # The supervisor adds one heartbeat channel per node (node_<name>, see ballu_rt.node.heartbeat).
 channels:
-  # Simulated time. The simulator bridge writes it once per physics step; nodes on clock=sim step on it.
+  # Simulated time. The simulator bridge writes it once per control period; nodes on clock=sim step on it.
   clock:
     kind: latest
     fields: {sim_time_ns: int64, step: int64, real_time_factor: float64}
@@ -105,3 +105,60 @@ channels:
       severity: uint8                  # 0 debug, 1 info, 2 warning, 3 error
       code: uint16
       text: "uint8[96]"                # UTF-8, NUL-padded
+
+  # The simulator's Table 4.1 observation (ballu_rt.sim.observation, same names and order), one record per
+  # control period, plus the feet's normal forces and the drag: the simulator's plots and the training data.
+  sim_observation:
+    kind: stream
+    capacity: 1024
+    fields:
+      sim_time_ns: int64
+      t_phase: float64
+      phase_ds: float64
+      t_act_L: float64
+      t_act_R: float64
+      p_c_x: float64
+      p_c_y: float64
+      p_c_z: float64
+      v_c_x: float64
+      v_c_y: float64
+      v_c_z: float64
+      p_b_x: float64
+      v_b_x: float64
+      alpha_p: float64
+      beta_p: float64
+      gamma_p: float64
+      s: float64
+      p_FF_x: float64
+      p_FF_z: float64
+      p_HF_x: float64
+      p_HF_z: float64
+      q_n: float64
+      q_h_L: float64
+      q_h_R: float64
+      q_k_L: float64
+      q_k_R: float64
+      q_m_L: float64
+      q_m_R: float64
+      w_n: float64
+      w_h_L: float64
+      w_h_R: float64
+      w_k_L: float64
+      w_k_R: float64
+      w_m_L: float64
+      w_m_R: float64
+      contact_L: float64
+      contact_R: float64
+      cmd_L: float64
+      cmd_R: float64
+      foot_force_L_N: float64
+      foot_force_R_N: float64
+      drag_force_N: float64
+
+  # The operator's binary knee commands (teleop node: keyboard, or a script), as in the expert data.
+  teleop:
+    kind: latest
+    fields:
+      t_ns: int64
+      knee_bent: "bool[2]"               # left, right: true = bend the knee (binary command 1)
+      active: bool                     # false: the operator let go; the controller uses its own commands
