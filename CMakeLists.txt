@@ -12,3 +12,8 @@ option(BALLU_WERROR "Treat compiler warnings as errors" OFF)
 set(BALLU_SANITIZE "" CACHE STRING "Sanitizers to build with: '', 'address;undefined' or 'thread'")
 
 add_subdirectory(cpp)
+
+# Config files (robot parameters, ...) ship inside the wheel as ballu_rt/_config; a checkout reads config/.
+if(SKBUILD)
+  install(DIRECTORY config/ DESTINATION ballu_rt/_config)
+endif()

@@ -551,8 +551,10 @@ def robots_dirs() -> list[Path]:
     if os.environ.get("BALLU_CONFIG_DIR"):
         dirs.append(Path(os.environ["BALLU_CONFIG_DIR"]) / "robots")
     here = Path(__file__).resolve()
-    dirs.append(here.parents[3] / "config" / "robots")  # repo: python/ballu_rt/robot/robot.py
-    dirs.append(here.parents[1] / "_config" / "robots")  # wheel: ballu_rt/_config/robots
+    repo = here.parents[3]  # a checkout: <repo>/python/ballu_rt/robot/robot.py
+    if (repo / "pyproject.toml").is_file():
+        dirs.append(repo / "config" / "robots")
+    dirs.append(here.parents[1] / "_config" / "robots")  # a wheel: ballu_rt/_config/robots (CMakeLists.txt)
     return dirs
 
 
