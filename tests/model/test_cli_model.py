@@ -25,3 +25,10 @@ def test_overrides_and_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
     assert "overrides: {'feet.mass_kg': '+16.5%'}" in capsys.readouterr().out
     assert main(["model", "check", "ballu2", "--set", "feet.mas_kg=1"]) == 2
     assert "unknown key 'mas_kg'" in capsys.readouterr().err
+
+
+def test_plot_is_written(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "spring.png"
+    assert main(["model", "check", "ballu3", "--plot", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
+    assert str(out) in capsys.readouterr().out

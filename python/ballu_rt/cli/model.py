@@ -14,6 +14,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="override a parameter for this check, e.g. --set feet.mass_kg=+16.5%% (repeatable)")
     q.add_argument("--preload-deg", type=float, default=None,
                    help="check this spring preload θ0 instead of the file's (e.g. 135 for the other reading)")
+    q.add_argument("--plot", default=None, metavar="PNG", help="also draw the admissible knee-torque band")
     q.set_defaults(func=_check)
 
 
@@ -45,4 +46,8 @@ def _check(args: argparse.Namespace) -> int:
         preloads = admissible_preload_deg(robot)
         span = f"{preloads[0]:.1f}°…{preloads[1]:.1f}°" if preloads else "none"
         print(f"  preloads θ0 admissible for this κ: {span}")
+    if args.plot:
+        from ballu_rt.model.spring_design import plot_spring_design
+
+        print(f"  plot: {plot_spring_design(robot, args.plot)}")
     return 0 if result.admits_robot_spring else 1

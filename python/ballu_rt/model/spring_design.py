@@ -78,6 +78,60 @@ class SpringDesignResult:
         ])
 
 
+def spring_torque_bounds(robot: Robot, knee_angle: np.ndarray, inclination: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(τ_ds, τ_ss, a, b) of (2.1)/(2.2) at the given knee angles and leg inclinations (from vertical, > 0:
+    hip ahead of the foot); the leg's vertical push on the pelvis is F = a·τ_k + b."""
+    psi = np.pi / 2 - np.asarray(inclination, dtype=float)
+    g = robot.gravity_m_per_s2
+    masses = LegMasses.from_robot(robot)
+    unit = pelvis_force(knee_angle, psi, 1.0, masses, g)
+    gravity = pelvis_force(knee_angle, psi, 0.0, masses, g)
+    a = unit.vertical_n - gravity.vertical_n   # = A_r sin ψ + A_t cos ψ
+    b = gravity.vertical_n
+    m_p = robot.pelvis_mass_with_counterweight_kg
+    f_b = robot.net_buoyancy_n
+    tau_ds = (m_p * g - f_b - 2.0 * b) / (2.0 * a)
+    tau_ss = ((m_p + robot.leg_mass_kg) * g - f_b - b) / a
+    return tau_ds, tau_ss, a, b
+
+
+def plot_spring_design(robot: Robot, out: str, preloads_deg: tuple[float, ...] = (45.0, 135.0)) -> str:
+    """A PNG: the admissible knee-torque band of (2.5) over the knee range, and κ(θ + θ0) for some θ0."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    theta = np.linspace(np.radians(5.0), robot.knees.range_rad[1], 300)
+    incl = np.array(robot.spring_design.leg_inclination_range_rad)
+    bounds = [spring_torque_bounds(robot, theta[:, None], incl[None, :])[i] for i in (0, 1)]
+    lower, upper = np.max(bounds[0], axis=1), np.min(bounds[1], axis=1)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    deg = np.degrees(theta)
+    ax.fill_between(deg, np.maximum(lower, 0.0) * 1e3, upper * 1e3, where=upper > np.maximum(lower, 0),
+                    alpha=0.25, label="admissible τ_k: (2.1), (2.2), τ_k > 0")
+    ax.plot(deg, upper * 1e3, "g-", lw=1, label="τ_ss: single support sinks below")
+    ax.plot(deg, lower * 1e3, "b-", lw=1, label="τ_ds: double support rises above")
+    for p in sorted({*preloads_deg, robot.knees.spring_preload_at_straight_knee_deg}):
+        tau = robot.knees.spring_stiffness_nm_per_rad * (theta + np.radians(p))
+        kappa = robot.knees.spring_stiffness_nmm_per_deg
+        ax.plot(deg, tau * 1e3, "--", label=f"κ = {kappa} N·mm/deg, θ0 = {p:g}°")
+    ax.axvspan(0, robot.tendons.knee_angle_at_relaxed_servo_deg, color="0.85",
+               label="straighter than the relaxed tendon allows")
+    ax.set_ylim(-5, 40)
+    ax.set_xlabel("knee bend θ [deg]")
+    ax.set_ylabel("knee torque [mN·m]")
+    low, high = robot.spring_design.leg_inclination_range_deg
+    incl_text = f"{low:+g}…{high:+g}°"
+    ax.set_title(f"{robot.name}: knee-spring design, leg inclination {incl_text}")
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
 def admissible_kappa(robot: Robot, preload_rad: float | None = None, knee_samples: int = 181,
                      inclination_samples: int = 21) -> SpringDesignResult:
     """Solve (2.5) for κ over the robot's walking poses; ``preload_rad`` defaults to the robot file's θ0."""
@@ -86,17 +140,10 @@ def admissible_kappa(robot: Robot, preload_rad: float | None = None, knee_sample
     incl_lo, incl_hi = robot.spring_design.leg_inclination_range_rad
     theta, incl = np.meshgrid(np.linspace(knee_lo, knee_hi, knee_samples),
                               np.linspace(incl_lo, incl_hi, inclination_samples), indexing="ij")
-    psi = np.pi / 2 - incl   # inclination > 0: hip ahead of the foot
+    tau_ds, tau_ss, a, b = spring_torque_bounds(robot, theta, incl)
     g = robot.gravity_m_per_s2
-    masses = LegMasses.from_robot(robot)
-    unit = pelvis_force(theta, psi, 1.0, masses, g)
-    gravity = pelvis_force(theta, psi, 0.0, masses, g)
-    a = unit.vertical_n - gravity.vertical_n   # = A_r sin ψ + A_t cos ψ
-    b = gravity.vertical_n
     m_p = robot.pelvis_mass_with_counterweight_kg
     f_b = robot.net_buoyancy_n
-    tau_ds = (m_p * g - f_b - 2.0 * b) / (2.0 * a)
-    tau_ss = ((m_p + robot.leg_mass_kg) * g - f_b - b) / a
     deflection = theta + theta0
     if np.any(deflection <= 0):
         raise ValueError("θ + θ0 must be > 0 over the knee range: the spring would not straighten the knee")
