@@ -6,7 +6,7 @@ length (hip to foot tip), and a sink-down *event* is such an interval lasting at
 Why these numbers: with the relaxed four-bar the knees rest at ≈ 27° and a walking pelvis stays above ≈ 0.80
 of the leg length (0.60 m of 0.755 m for BALLU2), while both knees held bent (≈ 63°) leave the pelvis at
 0.45–0.58 m, unable to swing a leg without dragging the foot — the state of Fig. 3.5. One leg bent at a time
-(walking) never satisfies "both knees"; a brief crouch shorter than a step does not count.
+(walking) rarely satisfies "both knees", and a crouch shorter than a step does not count.
 """
 
 from __future__ import annotations
@@ -19,8 +19,9 @@ import numpy as np
 SINK_DOWN_KNEE_RAD = math.radians(45.0)
 #: ... with the pelvis below this fraction of the straight leg length (femur + tibia) ...
 SINK_DOWN_HEIGHT_FRACTION = 0.78
-#: ... for at least this long (s): longer than one actuation of the pattern generator (0.94 s).
-SINK_DOWN_MIN_S = 1.0
+#: ... for at least this long (s): longer than a whole step of the pattern generator (0.94 + 0.31 s), so a
+#: deep crouch the next step recovers from is not a sink-down.
+SINK_DOWN_MIN_S = 2.0
 #: The dissertation's steady state starts after about 12 s (section 4.6.1).
 STEADY_STATE_START_S = 12.0
 

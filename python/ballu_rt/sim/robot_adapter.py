@@ -4,27 +4,9 @@ from __future__ import annotations
 
 import math
 
+from ballu_rt.model.four_bar import FourBar
 from ballu_rt.robot import Robot
 from ballu_rt.sim.params import SimParameters
-
-
-def four_bar_points(tibia_to_servo_axis_m: float, femur_socket_m: float, servo_arm_m: float, knee_rad: float,
-                    motor_rad: float) -> tuple[tuple[float, float], tuple[float, float]]:
-    """(socket, arm tip) in the tibia's sagittal frame (x forward, z up, knee at the origin).
-
-    The socket sits on the femur axis r_f above the knee (A.1: θ_k = π − θ_2); the femur is turned forward
-    by the knee flexion relative to the tibia. The servo axis is r_t down the tibia; the arm of length r_m
-    points at the knee at motor angle 0 and turns backward with positive angle (θ_m = π − θ_4).
-    """
-    socket = (-femur_socket_m * math.sin(knee_rad), femur_socket_m * math.cos(knee_rad))
-    tip = (-servo_arm_m * math.sin(motor_rad), -tibia_to_servo_axis_m + servo_arm_m * math.cos(motor_rad))
-    return socket, tip
-
-
-def tendon_length_m(r_t: float, r_f: float, r_m: float, knee_rad: float, motor_rad: float) -> float:
-    """Socket-to-arm-tip distance: the wire length that makes the four-bar taut at (knee, motor)."""
-    (sx, sz), (tx, tz) = four_bar_points(r_t, r_f, r_m, knee_rad, motor_rad)
-    return math.hypot(tx - sx, tz - sz)
 
 
 #: Hobby servos do not publish their loop damping; the position loop is taken as critically damped on the
@@ -65,7 +47,7 @@ def sim_parameters_from_robot(robot: Robot) -> SimParameters:
         knee_min_rad=knee_lo, knee_max_rad=knee_hi, knee_damping_N_m_s_per_rad=knees.damping_nms_per_rad,
         knee_upper_mass_fraction=knees.upper_mass_fraction,
         tibia_to_servo_axis_m=r_t, femur_socket_m=r_f, servo_arm_m=r_m,
-        tendon_length_m=tendon_length_m(r_t, r_f, r_m, tendons.knee_angle_at_relaxed_servo_rad, relaxed),
+        tendon_length_m=FourBar.from_robot(robot).tendon_length_m,
         knee_relaxed_rad=tendons.knee_angle_at_relaxed_servo_rad,
         motor_min_rad=motor_lo, motor_max_rad=motor_hi, motor_relaxed_rad=relaxed, motor_bent_rad=bent,
         servo_speed_rad_per_s=servos.speed_rad_per_s, servo_torque_N_m=servos.stall_torque_nm,
