@@ -63,6 +63,62 @@ class Tick:
     period_s: float      # nominal period (0 for every-tick / event loops)
 
 
+class TickPartner:
+    """Another node's heartbeat, followed to know when it has handled a clock tick (its ``sim_time_ns``).
+
+    Used by the simulator bridge (lockstep: do not advance before every partner handled the tick) and by a
+    node started with ``--tick-after`` (the logger handles a tick only after the controller, so that it logs
+    the controller's command of that very tick).
+    """
+
+    def __init__(self, bus: Any, name: str, timeout_s: float = 2.0) -> None:
+        channel = hb.heartbeat_channel(name)
+        if channel not in bus.channels():
+            raise BalluError(f"no heartbeat channel {channel!r} on the bus: is '{name}' a supervised node?")
+        self.name = name
+        self.reader = bus.reader(channel)
+        self.timeout_s = timeout_s
+        self._warned_at = 0.0
+
+    def acknowledged(self, sim_time_ns: int) -> bool:
+        sample = self.reader.read()
+        return sample is not None and int(sample.record["sim_time_ns"]) >= sim_time_ns and \
+            int(sample.record["state"]) == hb.RUNNING
+
+    def alive_pid(self) -> int | None:
+        """The pid of the partner's last heartbeat if that process is alive and running its loop."""
+        sample = self.reader.read()
+        if sample is None or int(sample.record["state"]) != hb.RUNNING:
+            return None
+        pid = int(sample.record["pid"])
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return None
+        except PermissionError:
+            pass
+        return pid
+
+    def wait_for(self, sim_time_ns: int, node: Node, timeout_s: float | None = None) -> bool:
+        """Block until the partner acknowledged ``sim_time_ns``; False after the timeout (a warning is logged,
+        at most once per timeout period) or when ``node`` is asked to stop."""
+        deadline = time.monotonic() + (self.timeout_s if timeout_s is None else timeout_s)
+        while not self.acknowledged(sim_time_ns):
+            left = deadline - time.monotonic()
+            if left <= 0 or node.stopping:
+                now = time.monotonic()
+                if not node.stopping and now - self._warned_at >= self.timeout_s:
+                    pid = self.alive_pid()
+                    state = f"pid {pid} alive" if pid else "not running"
+                    log.warning("%s: %s has not handled sim time %.3f s within %.1f s (%s)", node.name,
+                                self.name, sim_time_ns * 1e-9, self.timeout_s, state)
+                    self._warned_at = now
+                return False
+            self.reader.wait(timeout_s=min(left, IDLE_WAIT_S))
+            node.heartbeat()
+        return True
+
+
 class NodeStop(Exception):
     """Raised inside a node to end its loop cleanly (exit status 0)."""
 
@@ -76,7 +132,7 @@ class Node:
 
     def __init__(self, bus: Any, *, name: str | None = None, rate_hz: float | None = None,
                  clock: str | None = None, args: argparse.Namespace | None = None,
-                 writes: Sequence[str] | None = None) -> None:
+                 writes: Sequence[str] | None = None, tick_after: Sequence[str] = ()) -> None:
         self.bus = bus
         self.name = name or self.default_name
         self.rate_hz = self.default_rate_hz if rate_hz is None else rate_hz
@@ -95,6 +151,7 @@ class Node:
         self._last_stats_ns = 0
         self._pcts = (0.0, 0.0, 0.0)
         self.sim_time_ns = -1
+        self.tick_after = [TickPartner(bus, n) for n in tick_after]
         if hb.heartbeat_channel(self.name) in bus.channels():
             self._hb_writer = bus.writer(hb.heartbeat_channel(self.name))
             self._hb_record = np.zeros((), dtype=bus.dtype(hb.heartbeat_channel(self.name)))
@@ -220,6 +277,8 @@ class Node:
             last_ns = t_ns
             if next_ns is None:
                 next_ns = t_ns
+            for partner in self.tick_after:
+                partner.wait_for(t_ns, self)
             if t_ns >= next_ns:
                 # Jitter on sim time: how far past its deadline the tick that triggered the step is; an
                 # overrun: a whole period of ticks went by without a step (the node could not keep up).
@@ -267,11 +326,14 @@ class Node:
         parser.add_argument("--clock", choices=("wall", "sim"),
                             default=env.get("BALLU_CLOCK", cls.default_clock),
                             help=f"time base of the loop (default: $BALLU_CLOCK or {cls.default_clock})")
+        parser.add_argument("--tick-after", default="", metavar="NODE[,NODE]",
+                            help="on clock=sim, handle each tick only after these nodes have (e.g. a logger "
+                                 "after the controller, to log that tick's command)")
         parser.add_argument("-v", "--verbose", action="store_true")
         cls.add_arguments(parser)
         args = parser.parse_args(argv)
         logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
-                            format=f"%(asctime)s {args.name}: %(message)s", stream=sys.stderr)
+                            format="%(asctime)s %(message)s", stream=sys.stderr)
         if not args.bus:
             parser.error("--bus NAMESPACE is required (or set BALLU_BUS)")
         writes = [w for w in env.get("BALLU_WRITES", "").split(",") if w] or None
@@ -289,10 +351,13 @@ class Node:
             if node is not None:
                 node.stop()
 
-        old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+        # Kept until the interpreter exits: a SIGTERM that arrives while it shuts down is already obeyed.
+        for s in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(s, on_signal)
         try:
             bus = Bus.attach(args.bus)
-            node = cls(bus, name=args.name, rate_hz=args.rate_hz, clock=args.clock, args=args, writes=writes)
+            node = cls(bus, name=args.name, rate_hz=args.rate_hz, clock=args.clock, args=args, writes=writes,
+                       tick_after=[n for n in args.tick_after.split(",") if n])
             if stop_signal:
                 return 0
             try:
@@ -315,6 +380,3 @@ class Node:
         except BalluError as err:
             print(f"{args.name}: error: {err}", file=sys.stderr)
             return 2
-        finally:
-            for s, h in old.items():
-                signal.signal(s, h)

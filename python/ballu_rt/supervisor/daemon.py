@@ -199,6 +199,8 @@ class Supervisor:
                "BALLU_WRITES": ",".join(spec.writes), "PYTHONUNBUFFERED": "1"}
         if spec.rate_hz is not None:
             env["BALLU_RATE_HZ"] = repr(spec.rate_hz)
+        if self.duration_s is not None and self.cfg.clock == "sim":
+            env["BALLU_DURATION_S"] = repr(self.duration_s)  # the simulator bridge stops exactly there
         return env
 
     def request_stop(self, reason: str) -> None:

@@ -1,0 +1,40 @@
+# The simulated robot: BALLU in MuJoCo, the pattern-generator controller and a logger, in lockstep.
+#
+#   ballu-rt up config/sim.yaml --duration 30     # 30 simulated seconds, as fast as this machine allows
+#   ballu-rt status                               # from another terminal: processes, rates, heartbeats
+#   python -m ballu_rt.nodes.teleop --bus sim     # take the knees over from the keyboard (Enter hands back)
+#
+# Lockstep: the bridge publishes a clock tick, the controller computes that tick's command, the logger records
+# every record of the tick, and only then does the bridge advance — deterministic for a given --seed, and as
+# fast as the slowest node. For a real-time run, give the bridge `--realtime` instead of `--lockstep-with`.
+# Each run gets a folder out/sim/<timestamp>/ (out/sim/latest): proc/<name>.log, log/*.mcap, plots/*.png.
+namespace: sim
+channels: channels.yaml
+clock: sim
+run_dir: out/sim
+defaults:
+  restart: {policy: on-failure, backoff_s: 0.5, backoff_max_s: 5.0, max_restarts: 5, window_s: 60}
+  stop_timeout_s: 5.0
+external_writers: [teleop]      # written by a hand-started teleop node, if any
+processes:
+  logger:
+    module: ballu_rt.nodes.logger
+    args: [--tick-after, controller, --out, "{run_dir}/log"]
+    reads: [clock, sim_observation, sim_truth, knee_cmd, imu, joint_enc, tof]
+  controller:
+    module: ballu_rt.nodes.controller
+    rate_hz: 100
+    args: [--robot, ballu2]
+    reads: [clock, teleop]
+    writes: [knee_cmd]
+  sim_bridge:
+    module: ballu_rt.nodes.sim_bridge
+    after: [logger, controller]
+    clock: wall                 # it makes the clock
+    args: [--robot, ballu2, --mode, "2d", --seed, "0", --lockstep-with, "controller,logger"]
+    reads: [knee_cmd]
+    writes: [clock, imu, joint_enc, tof, sim_truth, sim_observation]
+    required: true              # when the simulation ends (its duration), the run ends
+after_stop:
+  - module: ballu_rt.cli
+    args: [log, plot, "{run_dir}/log", --out, "{run_dir}/plots"]

@@ -1,0 +1,123 @@
+"""The logger node: chosen bus channels into rotating MCAP files (``ballu_rt.log.writer``).
+
+Stream channels are read with a cursor, so every record is logged, or the loss is counted exactly (and
+warned about); latest channels are logged each time they change. On ``clock=sim`` the logger handles every
+clock tick (and, with ``--tick-after controller``, only once the controller has handled it): together with
+the simulator bridge's lockstep this logs every record of every tick. On wall time it drains the channels at
+``--rate-hz`` (default 50 Hz).
+
+    python -m ballu_rt.nodes.logger --bus sim --channels clock,sim_observation,knee_cmd --out out/log
+
+The channels default to ``$BALLU_READS`` (the launch file's ``reads`` of this process), else every channel
+except the heartbeats. Files go to ``--out`` (default ``$BALLU_RUN_DIR/log``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from ballu_rt.errors import BalluError
+from ballu_rt.node import heartbeat as hb
+from ballu_rt.node.node import Node, Tick
+
+log = logging.getLogger("ballu_rt.node")
+
+LOSS_WARNING_EVERY_S = 5.0
+
+
+class LoggerNode(Node):
+    """Records bus channels into MCAP files (JSON messages with JSON schemas)."""
+
+    default_name = "logger"
+    default_rate_hz = 50.0
+
+    @classmethod
+    def add_arguments(cls, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--channels", default=None, metavar="CH[,CH]",
+                            help="channels to log (default: $BALLU_READS, else all but the heartbeats)")
+        parser.add_argument("--out", default=None, help="folder of the files (default $BALLU_RUN_DIR/log)")
+        parser.add_argument("--prefix", default="log", help="file name prefix (default 'log')")
+        parser.add_argument("--chunk-kb", type=float, default=64.0,
+                            help="chunk size: a SIGKILL loses at most the chunk being filled (default 64)")
+        parser.add_argument("--flush-interval-s", type=float, default=1.0,
+                            help="close the chunk at least this often (bounds the loss in time, default 1)")
+        parser.add_argument("--rotate-mb", type=float, default=256.0, help="start a new file past this size")
+        parser.add_argument("--rotate-s", type=float, default=None, help="start a new file after this long")
+
+    def setup(self) -> None:
+        from ballu_rt.log.writer import McapLogWriter
+
+        a = self.args
+        spec = a.channels if a.channels is not None else os.environ.get("BALLU_READS", "")
+        names = [c for c in spec.split(",") if c] or [c for c in self.bus.channels()
+                                                     if not c.startswith(hb.PREFIX)]
+        unknown = [c for c in names if c not in self.bus.channels()]
+        if unknown:
+            known = ", ".join(self.bus.channels())
+            raise BalluError(f"no channel {unknown[0]!r} on the bus (channels: {known})")
+        out = Path(a.out) if a.out else Path(os.environ.get("BALLU_RUN_DIR", ".")) / "log"
+        self.log = McapLogWriter(out, prefix=a.prefix, chunk_bytes=int(a.chunk_kb * 1024),
+                                 flush_interval_s=a.flush_interval_s,
+                                 rotate_bytes=int(a.rotate_mb * 2**20) if a.rotate_mb else None,
+                                 rotate_s=a.rotate_s,
+                                 metadata={"namespace": self.bus.namespace, "channels": ",".join(names),
+                                           "clock": self.clock})
+        self.readers: list[tuple[str, Any]] = []
+        for name in names:
+            self.log.add_channel(name, self.bus.dtype(name), {"kind": self.bus.table.channel(name).kind})
+            self.readers.append((name, self.reader(name)))
+        self.log.open()
+        self.lost: dict[str, int] = dict.fromkeys(names, 0)
+        self._loss_warned_s = 0.0
+        log.info("%s: logging %s into %s", self.name, ", ".join(names), self.log.files[-1])
+
+    def run(self) -> None:
+        # On simulated time: every clock tick, so that no latest record is overwritten unseen.
+        self.run_fixed_rate(0.0 if self.clock == "sim" else (self.rate_hz or 50.0), self.clock)
+
+    def drain(self) -> None:
+        for name, reader in self.readers:
+            if reader.kind == "stream":
+                batch = reader.read_new()
+                if batch.lost:
+                    self.lost[name] += batch.lost
+                if len(batch):
+                    self.log.write(name, batch.records, batch.t_ns, batch.seqs)
+            else:
+                sample = reader.read_new()
+                if sample is not None:
+                    self.log.write(name, _one(sample.record), [sample.t_ns], [sample.seq])
+        now = time.monotonic()
+        if any(self.lost.values()) and now - self._loss_warned_s >= LOSS_WARNING_EVERY_S:
+            self._loss_warned_s = now
+            log.warning("%s: fell behind, records lost so far: %s", self.name,
+                        ", ".join(f"{k} {v}" for k, v in self.lost.items() if v))
+
+    def step(self, tick: Tick) -> None:
+        self.drain()
+
+    def teardown(self) -> None:
+        if hasattr(self, "log"):
+            self.drain()
+            self.log.close()
+            total = sum(self.log.counts.values())
+            log.info("%s: %d records in %s", self.name, total, ", ".join(str(p) for p in self.log.files))
+
+
+def _one(record: Any) -> Any:
+    """A record (numpy void scalar) as a one-element array, the writer's unit."""
+    import numpy as np
+
+    out = np.empty(1, dtype=record.dtype)
+    out[0] = record
+    return out
+
+
+if __name__ == "__main__":
+    sys.exit(LoggerNode.main())
