@@ -66,9 +66,9 @@ class BalluWalkEnv(gym.Env):
 
     def step(self, action):
         action = np.asarray(action).reshape(-1)
-        if action.shape != (2,) or not self.action_space.contains(action.astype(np.int8)):
+        if action.shape != (2,) or not ((action == 0) | (action == 1)).all():
             raise ValueError(f"action must be two knee commands in {{0, 1}}, got {action!r}")
-        self.sim.step((int(action[0]), int(action[1])))
+        self.sim.step_physics((int(action[0]), int(action[1])), self.sim.substeps)
         self._steps += 1
         o = self.sim.observation_vector()
         v_x = float(o[FIELD_INDEX["v_c_x"]])

@@ -8,7 +8,6 @@ from ballu_rt.model.four_bar import FourBar
 from ballu_rt.robot import Robot
 from ballu_rt.sim.params import SimParameters
 
-
 #: Hobby servos do not publish their loop damping; the position loop is taken as critically damped on the
 #: servo's own armature (kv = 2·ζ·sqrt(kp·J), ζ below), so the horn neither rings nor lags more than needed.
 SERVO_DAMPING_RATIO = 1.0

@@ -15,6 +15,7 @@ the actuator controls, refreshes the drag coefficient from the table, and reads 
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -94,6 +95,9 @@ class BalluSim:
         self.data = mujoco.MjData(self.model)
         self._set_reference_configuration()
         self.drag_table = self.params.drag_table
+        if drag:
+            self._drag_axes = (self.drag_table.pitch_deg.tolist(), self.drag_table.yaw_deg.tolist())
+            self._drag_grid = self.drag_table.scale.tolist()
         self._index()
         self.reset()
 
@@ -190,6 +194,7 @@ class BalluSim:
         mujoco.mj_forward(m, d)
         self._cmd = (0, 0)
         self._act_since = [math.nan, math.nan]
+        self._foot_forces = self.foot_normal_forces_N()
         self._phase = self._contact_phase()
         self._phase_since = 0.0
         self._update_drag()
@@ -235,6 +240,7 @@ class BalluSim:
             self.set_knee_command(knee_cmd)
         self._update_drag()
         mujoco.mj_step(self.model, self.data, nstep=nstep)
+        self._foot_forces = self.foot_normal_forces_N()
         phase = self._contact_phase()
         if phase != self._phase:
             self._phase, self._phase_since = phase, self.time_s
@@ -246,22 +252,37 @@ class BalluSim:
         heading = d.xmat[self._balloon].reshape(3, 3)[:, 0]
         mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_BODY, self._balloon, self._vel6, 0)
         pitch, yaw = flow_angles(heading, self._vel6[3:])
-        d.ctrl[self._drag] = self.params.drag_coefficient_N_s_per_m * float(self.drag_table.scale_at(pitch, yaw))
+        d.ctrl[self._drag] = self.params.drag_coefficient_N_s_per_m * self._drag_scale(pitch, yaw)
+
+    def _drag_scale(self, pitch_rad: float, yaw_rad: float) -> float:
+        """The table's bilinear factor (same as ``DragTable.scale_at``), for one scalar pair without numpy."""
+        tab = self.drag_table
+        ps, ys = self._drag_axes
+        p = min(max(math.degrees(pitch_rad), ps[0]), ps[-1])
+        y = min(max(math.degrees(yaw_rad), ys[0]), ys[-1])
+        i = min(max(bisect.bisect_right(ps, p) - 1, 0), len(ps) - 2)
+        j = min(max(bisect.bisect_right(ys, y) - 1, 0), len(ys) - 2)
+        tp = (p - ps[i]) / (ps[i + 1] - ps[i])
+        ty = (y - ys[j]) / (ys[j + 1] - ys[j])
+        s = self._drag_grid
+        return ((1 - tp) * (1 - ty) * s[i][j] + tp * (1 - ty) * s[i + 1][j]
+                + (1 - tp) * ty * s[i][j + 1] + tp * ty * s[i + 1][j + 1])
 
     # ------------------------------------------------------------------ state read-out
     def foot_normal_forces_N(self) -> tuple[float, float]:
         """Normal force of the floor on each foot (left, right), summed over its contacts."""
         d = self.data
-        forces = [0.0, 0.0]
-        for i in range(d.ncon):
-            c = d.contact[i]
-            for k, g in enumerate(self._feet):
-                if g in (c.geom1, c.geom2) and c.efc_address >= 0:
-                    forces[k] += float(d.efc_force[c.efc_address])
-        return forces[0], forces[1]
+        if d.ncon == 0:
+            return 0.0, 0.0
+        geoms = d.contact.geom  # (ncon, 2)
+        rows = d.contact.efc_address
+        normal = np.where(rows >= 0, d.efc_force[np.maximum(rows, 0)], 0.0)  # elliptic cones: row 0 = normal
+        left = float(normal[(geoms[:, 0] == self._feet[0]) | (geoms[:, 1] == self._feet[0])].sum())
+        right = float(normal[(geoms[:, 0] == self._feet[1]) | (geoms[:, 1] == self._feet[1])].sum())
+        return left, right
 
     def _contact_phase(self) -> str:
-        left, right = self.foot_normal_forces_N()
+        left, right = self._foot_forces
         n = (left > CONTACT_FORCE_THRESHOLD_N) + (right > CONTACT_FORCE_THRESHOLD_N)
         return PHASE_DS if n == 2 else PHASE_SS if n == 1 else PHASE_AIR
 
@@ -336,7 +357,7 @@ class BalluSim:
                                 (self._motor[k], "q_m_", "w_m_")):
                 o[fi[q + side]] = d.qpos[joint[0]]
                 o[fi[w + side]] = d.qvel[joint[1]]
-        left_n, right_n = self.foot_normal_forces_N()
+        left_n, right_n = self._foot_forces
         o[fi["contact_L"]] = float(left_n > CONTACT_FORCE_THRESHOLD_N)
         o[fi["contact_R"]] = float(right_n > CONTACT_FORCE_THRESHOLD_N)
         o[fi["cmd_L"]], o[fi["cmd_R"]] = self._cmd

@@ -1,0 +1,108 @@
+"""Simulation speed: simulated seconds per wall second (2D/3D, with/without drag) and the env's overhead.
+
+    python benchmarks/sim/bench_sim.py --json benchmarks/results/sim.json
+
+Single core (MuJoCo runs single-threaded here). For each case the robot walks under the pattern generator so
+that contacts and the tendon are exercised as in real use:
+* ``raw``: ``mj_step(model, data, nstep=10)`` per 10 ms control period, knee ctrl set directly (the floor).
+* ``sim``: ``BalluSim.step`` (servo command, drag refresh, phase tracking, observation).
+* ``env``: ``BalluWalkEnv.step`` (the above + reward, termination).
+Overhead = wall time of ``env`` over ``raw`` − 1, for the same model and the same simulated time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from ballu_rt.control.pattern import PatternGenerator
+from ballu_rt.sim.env import BalluWalkEnv
+from ballu_rt.sim.simulator import BalluSim
+
+GOAL_REAL_TIME_FACTOR_3D = 40.0
+GOAL_ENV_OVERHEAD = 0.20
+
+
+def _time(fn, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def bench_case(mode: str, drag: bool, sim_seconds: float, repeats: int) -> dict:
+    gen = PatternGenerator()
+    sim = BalluSim("ballu2", mode, drag=drag)
+    steps = round(sim_seconds / sim.control_period_s)
+    cmds = [gen(k * sim.control_period_s) for k in range(steps)]
+    m, d = sim.model, sim.data
+    speed = sim.params.servo_speed_rad_per_s
+    servo = (m.actuator("left_servo").id, m.actuator("right_servo").id)
+
+    def raw() -> None:
+        sim.reset()
+        for left, right in cmds:
+            d.ctrl[servo[0]] = speed if left else -speed
+            d.ctrl[servo[1]] = speed if right else -speed
+            mujoco.mj_step(m, d, nstep=sim.substeps)
+
+    def with_sim() -> None:
+        sim.reset()
+        for c in cmds:
+            sim.step(c)
+
+    env = BalluWalkEnv(mode=mode, drag=drag, episode_s=sim_seconds + 1.0)
+    actions = [np.array(c) for c in cmds]
+
+    def with_env() -> None:
+        env.reset(seed=0)
+        for a in actions:
+            env.step(a)
+
+    t_raw, t_sim, t_env = (_time(f, repeats) for f in (raw, with_sim, with_env))
+    return {
+        "mode": mode, "drag": drag, "simulated_s": sim_seconds, "physics_steps": steps * sim.substeps,
+        "raw_real_time_factor": sim_seconds / t_raw,
+        "sim_real_time_factor": sim_seconds / t_sim,
+        "env_real_time_factor": sim_seconds / t_env,
+        "raw_steps_per_s": steps * sim.substeps / t_raw,
+        "sim_overhead_vs_raw": t_sim / t_raw - 1.0,
+        "env_overhead_vs_raw": t_env / t_raw - 1.0,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", type=Path, default=None, help="write results here")
+    parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per case")
+    parser.add_argument("--repeats", type=int, default=3, help="best of N")
+    args = parser.parse_args()
+    cases = [bench_case(mode, drag, args.seconds, args.repeats) for mode in ("2d", "3d") for drag in (True, False)]
+    three_d = next(c for c in cases if c["mode"] == "3d" and c["drag"])
+    result = {
+        "benchmark": "ballu_rt.sim speed", "mujoco": mujoco.__version__, "python": platform.python_version(),
+        "machine": platform.machine(), "cases": cases,
+        "goals": {
+            "real_time_factor_3d": {"goal": GOAL_REAL_TIME_FACTOR_3D, "measured_env": three_d["env_real_time_factor"],
+                                    "met": three_d["env_real_time_factor"] >= GOAL_REAL_TIME_FACTOR_3D},
+            "env_overhead": {"goal": GOAL_ENV_OVERHEAD, "measured_3d": three_d["env_overhead_vs_raw"],
+                             "met": three_d["env_overhead_vs_raw"] <= GOAL_ENV_OVERHEAD},
+        },
+    }
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
