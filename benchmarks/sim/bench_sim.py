@@ -69,7 +69,10 @@ def bench_case(mode: str, drag: bool, sim_seconds: float, repeats: int) -> dict:
 
     t_raw, t_sim, t_env = (_time(f, repeats) for f in (raw, with_sim, with_env))
     return {
-        "mode": mode, "drag": drag, "simulated_s": sim_seconds, "physics_steps": steps * sim.substeps,
+        "mode": mode,
+        "drag": drag,
+        "simulated_s": sim_seconds,
+        "physics_steps": steps * sim.substeps,
         "raw_real_time_factor": sim_seconds / t_raw,
         "sim_real_time_factor": sim_seconds / t_sim,
         "env_real_time_factor": sim_seconds / t_env,
@@ -85,16 +88,27 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per case")
     parser.add_argument("--repeats", type=int, default=3, help="best of N")
     args = parser.parse_args()
-    cases = [bench_case(mode, drag, args.seconds, args.repeats) for mode in ("2d", "3d") for drag in (True, False)]
+    cases = [
+        bench_case(mode, drag, args.seconds, args.repeats) for mode in ("2d", "3d") for drag in (True, False)
+    ]
     three_d = next(c for c in cases if c["mode"] == "3d" and c["drag"])
     result = {
-        "benchmark": "ballu_rt.sim speed", "mujoco": mujoco.__version__, "python": platform.python_version(),
-        "machine": platform.machine(), "cases": cases,
+        "benchmark": "ballu_rt.sim speed",
+        "mujoco": mujoco.__version__,
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "cases": cases,
         "goals": {
-            "real_time_factor_3d": {"goal": GOAL_REAL_TIME_FACTOR_3D, "measured_env": three_d["env_real_time_factor"],
-                                    "met": three_d["env_real_time_factor"] >= GOAL_REAL_TIME_FACTOR_3D},
-            "env_overhead": {"goal": GOAL_ENV_OVERHEAD, "measured_3d": three_d["env_overhead_vs_raw"],
-                             "met": three_d["env_overhead_vs_raw"] <= GOAL_ENV_OVERHEAD},
+            "real_time_factor_3d": {
+                "goal": GOAL_REAL_TIME_FACTOR_3D,
+                "measured_env": three_d["env_real_time_factor"],
+                "met": three_d["env_real_time_factor"] >= GOAL_REAL_TIME_FACTOR_3D,
+            },
+            "env_overhead": {
+                "goal": GOAL_ENV_OVERHEAD,
+                "measured_3d": three_d["env_overhead_vs_raw"],
+                "met": three_d["env_overhead_vs_raw"] <= GOAL_ENV_OVERHEAD,
+            },
         },
     }
     text = json.dumps(result, indent=2)

@@ -54,14 +54,19 @@ def test_reward_tracks_forward_speed() -> None:
 def test_runs_vectorized(vec_cls) -> None:
     kwargs = {"start_method": "forkserver"} if vec_cls is SubprocVecEnv else {}
     # "module:id" makes a fresh worker process import ballu_rt.envs (and so register the ids) itself.
-    venv = vec_cls([lambda: gym.make("ballu_rt.envs:BalluWalk-v0", episode_s=0.2),
-                    lambda: gym.make("ballu_rt.envs:BalluWalk3D-v0", episode_s=0.2)], **kwargs)
+    venv = vec_cls(
+        [
+            lambda: gym.make("ballu_rt.envs:BalluWalk-v0", episode_s=0.2),
+            lambda: gym.make("ballu_rt.envs:BalluWalk3D-v0", episode_s=0.2),
+        ],
+        **kwargs,
+    )
     try:
         obs = venv.reset()
         assert obs.shape == (2, len(OBSERVATION_FIELDS))
         dones = np.zeros(2, dtype=bool)
         for _ in range(25):
-            obs, rewards, done, infos = venv.step(np.array([[1, 0], [0, 1]]))
+            obs, _rewards, done, infos = venv.step(np.array([[1, 0], [0, 1]]))
             dones |= done
         assert dones.all()  # truncated after 0.2 s = 20 steps, auto-reset
         assert "terminal_observation" in infos[0] or dones.all()

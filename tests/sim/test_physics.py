@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import mujoco
@@ -28,7 +29,9 @@ def test_single_support_lowers_and_double_support_raises_the_pelvis(mode: str) -
     assert all(o["contact_L"] == 0 and o["contact_R"] == 1 for o in ss[10:])  # single support on the right
     z_ss = ss[-1]["p_c_z"]
     assert z_ss < z0 - 0.03
-    assert all(b["p_c_z"] <= a["p_c_z"] + 1e-4 for a, b in zip(ss, ss[1:], strict=False))  # it sinks throughout
+    assert all(
+        b["p_c_z"] <= a["p_c_z"] + 1e-4 for a, b in itertools.pairwise(ss)
+    )  # it sinks throughout
     ds = _hold(sim, (0, 0), 3.0)
     assert ds[-1]["phase_ds"] == 1.0
     assert ds[-1]["p_c_z"] > z_ss + 0.03
@@ -39,8 +42,12 @@ def test_bent_knees_without_walking_end_in_sink_down() -> None:
     sim = BalluSim("ballu2", "2d")
     obs = _hold(sim, (1, 1), 8.0)
     t = np.array([o["p_c_z"] * 0 + i * sim.control_period_s for i, o in enumerate(obs)])
-    mask = sunk_down_mask(np.array([o["q_k_L"] for o in obs]), np.array([o["q_k_R"] for o in obs]),
-                          np.array([o["p_c_z"] for o in obs]), sim.leg_length_m)
+    mask = sunk_down_mask(
+        np.array([o["q_k_L"] for o in obs]),
+        np.array([o["q_k_R"] for o in obs]),
+        np.array([o["p_c_z"] for o in obs]),
+        sim.leg_length_m,
+    )
     assert len(sink_down_events(t, mask)) >= 1
     assert obs[-1]["p_c_z"] < 0.8 * sim.leg_length_m
     # Nothing is standing on the knees or the pelvis: the feet carry it, bent.
@@ -50,8 +57,12 @@ def test_bent_knees_without_walking_end_in_sink_down() -> None:
 def test_relaxed_standing_robot_is_not_sunk_down() -> None:
     sim = BalluSim("ballu2", "2d")
     obs = _hold(sim, (0, 0), 4.0)
-    mask = sunk_down_mask(np.array([o["q_k_L"] for o in obs]), np.array([o["q_k_R"] for o in obs]),
-                          np.array([o["p_c_z"] for o in obs]), sim.leg_length_m)
+    mask = sunk_down_mask(
+        np.array([o["q_k_L"] for o in obs]),
+        np.array([o["q_k_R"] for o in obs]),
+        np.array([o["p_c_z"] for o in obs]),
+        sim.leg_length_m,
+    )
     assert not mask.any()
 
 
@@ -65,7 +76,7 @@ def test_tendon_knee_angle_matches_analytic_four_bar_and_never_pushes() -> None:
     compared, pushes = 0, 0
     errors = []
     # Swing the left leg repeatedly: bend (servo ramps through its travel), relax, in single support.
-    for cycle in range(3):
+    for _cycle in range(3):
         for cmd in ((1, 0), (0, 0)):
             for _ in range(90 if cmd == (1, 0) else 40):
                 sim.step(cmd)
@@ -77,8 +88,9 @@ def test_tendon_knee_angle_matches_analytic_four_bar_and_never_pushes() -> None:
                 rows = np.nonzero(d.efc_type == mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON)[0]
                 qfrc = np.zeros(m.nv)
                 jac = np.zeros((d.nefc, m.nv))
-                mujoco.mju_sparse2dense(jac, d.efc_J, d.efc_J_rownnz, d.efc_J_rowadr, d.efc_J_colind) \
-                    if mujoco.mj_isSparse(m) else jac.__setitem__(slice(None), d.efc_J.reshape(d.nefc, m.nv))
+                mujoco.mju_sparse2dense(
+                    jac, d.efc_J, d.efc_J_rownnz, d.efc_J_rowadr, d.efc_J_colind
+                ) if mujoco.mj_isSparse(m) else jac.__setitem__(slice(None), d.efc_J.reshape(d.nefc, m.nv))
                 for r in rows:
                     qfrc += jac[r] * d.efc_force[r]
                 if qfrc[knee_L.dofadr[0]] < -1e-9:
@@ -103,8 +115,8 @@ def test_drag_opposes_balloon_velocity_along_heading() -> None:
     balloon = m.body("balloon").id
     for _ in range(20):
         sim.reset()
-        d.qvel[root:root + 3] = rng.uniform(-0.5, 0.5, 3)
-        d.qvel[root + 3:root + 6] = rng.uniform(-0.3, 0.3, 3)
+        d.qvel[root : root + 3] = rng.uniform(-0.5, 0.5, 3)
+        d.qvel[root + 3 : root + 6] = rng.uniform(-0.3, 0.3, 3)
         mujoco.mj_forward(m, d)
         sim._update_drag()  # refresh the coefficient for this state, as every step does
         mujoco.mj_forward(m, d)
@@ -132,7 +144,11 @@ def test_balloon_carries_added_mass_without_weight() -> None:
     sim = BalluSim(robot, "2d")
     m = sim.model
     balloon = m.body("balloon").id
-    added = robot.balloons.added_mass_coefficient * robot.environment.air_density_kg_per_m3 * robot.balloon_volume_m3
+    added = (
+        robot.balloons.added_mass_coefficient
+        * robot.environment.air_density_kg_per_m3
+        * robot.balloon_volume_m3
+    )
     assert m.body_mass[balloon] == pytest.approx(robot.balloons.mass_kg + added, rel=1e-6)
     g = -m.opt.gravity[2]
     net_up = (m.body_gravcomp[balloon] - 1.0) * m.body_mass[balloon] * g
@@ -144,7 +160,7 @@ def test_flow_angles() -> None:
     assert flow_angles(level, np.array([0.3, 0.0, 0.0])) == pytest.approx((0.0, 0.0))
     nose_down = np.array([math.cos(0.2), 0.0, -math.sin(0.2)])
     assert flow_angles(nose_down, np.array([0.3, 0.0, 0.0]))[0] == pytest.approx(0.2)
-    pitch, yaw = flow_angles(level, np.array([0.3, 0.03, 0.0]))
+    _pitch, yaw = flow_angles(level, np.array([0.3, 0.03, 0.0]))
     assert yaw == pytest.approx(math.atan2(0.03, 0.3))
     # Flow from behind counts like flow from the front.
     assert flow_angles(level, np.array([-0.3, -0.03, 0.0]))[1] == pytest.approx(math.atan2(0.03, 0.3))

@@ -55,11 +55,36 @@ def test_reset_is_deterministic_per_seed() -> None:
 @pytest.mark.slow
 def test_cli_walk_writes_all_outputs(tmp_path) -> None:
     out = tmp_path / "run"
-    assert main(["sim", "walk", "--controller", "pattern", "--mode", "3d", "--duration", "4", "--out", str(out),
-                 "--fps", "4", "--set", "pelvis.mass_kg=+6.4%"]) == 0
+    assert (
+        main(
+            [
+                "sim",
+                "walk",
+                "--controller",
+                "pattern",
+                "--mode",
+                "3d",
+                "--duration",
+                "4",
+                "--out",
+                str(out),
+                "--fps",
+                "4",
+                "--set",
+                "pelvis.mass_kg=+6.4%",
+            ]
+        )
+        == 0
+    )
     summary = json.loads((out / "summary.json").read_text())
-    for key in ("distance_m", "mean_forward_speed_after_12s_m_per_s", "pelvis_height_m", "sink_down_events",
-                "lateral_drift_m", "heading_change_deg"):
+    for key in (
+        "distance_m",
+        "mean_forward_speed_after_12s_m_per_s",
+        "pelvis_height_m",
+        "sink_down_events",
+        "lateral_drift_m",
+        "heading_change_deg",
+    ):
         assert key in summary
     assert summary["overrides"] == {"pelvis.mass_kg": "+6.4%"}
     for name in ("trace.npz", "fig_4_6_com.png", "fig_4_7_phase.png", "fig_4_13_top_view.png"):
@@ -69,6 +94,20 @@ def test_cli_walk_writes_all_outputs(tmp_path) -> None:
 
 
 def test_cli_rejects_bad_override(tmp_path, capsys) -> None:
-    assert main(["sim", "walk", "--duration", "1", "--out", str(tmp_path), "--no-video",
-                 "--set", "pelvis.mass_kgg=1"]) == 2
+    assert (
+        main(
+            [
+                "sim",
+                "walk",
+                "--duration",
+                "1",
+                "--out",
+                str(tmp_path),
+                "--no-video",
+                "--set",
+                "pelvis.mass_kgg=1",
+            ]
+        )
+        == 2
+    )
     assert "mass_kgg" in capsys.readouterr().err

@@ -21,11 +21,27 @@ def _parse_overrides(items: list[str]) -> dict[str, str]:
 def _walk(args: argparse.Namespace) -> int:
     from ballu_rt.sim.walk import run_walk
 
-    summary = run_walk(args.out, robot=args.robot, mode=args.mode, duration_s=args.duration,
-                       controller=args.controller, seed=args.seed, overrides=_parse_overrides(args.set),
-                       trace_format=args.trace_format, video=not args.no_video, fps=args.fps, progress=True)
-    keys = ("distance_m", "mean_forward_speed_after_12s_m_per_s", "pelvis_height_after_12s_m", "sink_down_events",
-            "lateral_drift_m", "heading_change_deg")
+    summary = run_walk(
+        args.out,
+        robot=args.robot,
+        mode=args.mode,
+        duration_s=args.duration,
+        controller=args.controller,
+        seed=args.seed,
+        overrides=_parse_overrides(args.set),
+        trace_format=args.trace_format,
+        video=not args.no_video,
+        fps=args.fps,
+        progress=True,
+    )
+    keys = (
+        "distance_m",
+        "mean_forward_speed_after_12s_m_per_s",
+        "pelvis_height_after_12s_m",
+        "sink_down_events",
+        "lateral_drift_m",
+        "heading_change_deg",
+    )
     print(json.dumps({k: summary[k] for k in keys if k in summary}, indent=2))
     print(f"wrote {args.out}/summary.json, {', '.join(str(v) for v in summary['files'].values())}")
     return 0
@@ -50,12 +66,19 @@ def register(subparsers) -> None:
     walk = sub.add_parser("walk", help="walk with a controller; write summary.json, trace, plots and video")
     walk.add_argument("--controller", default="pattern", choices=["pattern"])
     walk.add_argument("--mode", default="2d", choices=["2d", "3d"])
-    walk.add_argument("--duration", type=float, default=30.0, metavar="S", help="simulated seconds (default 30)")
+    walk.add_argument(
+        "--duration", type=float, default=30.0, metavar="S", help="simulated seconds (default 30)"
+    )
     walk.add_argument("--out", required=True, metavar="DIR")
     walk.add_argument("--robot", default="ballu2", help="robot file name in config/robots (default ballu2)")
     walk.add_argument("--seed", type=int, default=None, help="random start state (default: nominal standing)")
-    walk.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                      help="override a robot parameter, e.g. --set pelvis.mass_kg=+6.4%% (repeatable)")
+    walk.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a robot parameter, e.g. --set pelvis.mass_kg=+6.4%% (repeatable)",
+    )
     walk.add_argument("--trace-format", default="npz", choices=["npz", "csv"])
     walk.add_argument("--no-video", action="store_true", help="skip the offscreen video")
     walk.add_argument("--fps", type=int, default=None, help="video frame rate (default 8)")

@@ -1,4 +1,5 @@
-"""The periodic pattern generator of section 4.5.1: alternate the legs with fixed actuation and rest durations.
+"""The periodic pattern generator of section 4.5.1: alternate the legs with fixed actuation and rest
+durations.
 
 After about 12 s the data-driven controller settled into a regular pattern of 0.94 s of actuation (one knee
 bent: single support on the other leg) followed by 0.31 s of rest (both knees relaxed: double support), the

@@ -1,5 +1,6 @@
 """Gymnasium registration: ``import ballu_rt.envs`` then ``gymnasium.make("BalluWalk-v0", mode="3d")``
-(or ``gymnasium.make("ballu_rt.envs:BalluWalk-v0")`` without the import). ``BalluWalk3D-v0`` is the 3D variant."""
+(or ``gymnasium.make("ballu_rt.envs:BalluWalk-v0")`` without the import). ``BalluWalk3D-v0`` is the 3D
+variant."""
 
 from __future__ import annotations
 

@@ -16,7 +16,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -30,12 +30,21 @@ NOMINAL_TARGET_SPEED_M_PER_S = 0.18
 
 
 class BalluWalkEnv(gym.Env):
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 25}
 
-    def __init__(self, mode: str = "2d", robot: str = "ballu2", overrides: dict[str, Any] | None = None,
-                 target_speed_m_per_s: float = NOMINAL_TARGET_SPEED_M_PER_S, speed_tolerance_m_per_s: float = 0.1,
-                 episode_s: float = 30.0, control_period_s: float = 0.01, drag: bool = True,
-                 render_mode: str | None = None, render_size: tuple[int, int] = (320, 240)) -> None:
+    def __init__(
+        self,
+        mode: str = "2d",
+        robot: str = "ballu2",
+        overrides: dict[str, Any] | None = None,
+        target_speed_m_per_s: float = NOMINAL_TARGET_SPEED_M_PER_S,
+        speed_tolerance_m_per_s: float = 0.1,
+        episode_s: float = 30.0,
+        control_period_s: float = 0.01,
+        drag: bool = True,
+        render_mode: str | None = None,
+        render_size: tuple[int, int] = (320, 240),
+    ) -> None:
         self.sim = BalluSim(robot, mode, overrides=overrides, drag=drag, control_period_s=control_period_s)
         self.mode = mode
         self.target_speed_m_per_s = float(target_speed_m_per_s)
@@ -44,7 +53,9 @@ class BalluWalkEnv(gym.Env):
         self.render_mode = render_mode
         self.render_size = render_size
         self.action_space = gym.spaces.MultiBinary(2)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(len(OBSERVATION_FIELDS),), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(
+            -np.inf, np.inf, shape=(len(OBSERVATION_FIELDS),), dtype=np.float32
+        )
         self.observation_fields = OBSERVATION_FIELDS
         self._sink_height_m = SINK_DOWN_HEIGHT_FRACTION * self.sim.leg_length_m
         self._renderer = None
@@ -73,8 +84,11 @@ class BalluWalkEnv(gym.Env):
         o = self.sim.observation_vector()
         v_x = float(o[FIELD_INDEX["v_c_x"]])
         reward = float(np.exp(-(((v_x - self.target_speed_m_per_s) / self.speed_tolerance_m_per_s) ** 2)))
-        sunk = (o[FIELD_INDEX["q_k_L"]] >= SINK_DOWN_KNEE_RAD and o[FIELD_INDEX["q_k_R"]] >= SINK_DOWN_KNEE_RAD
-                and o[FIELD_INDEX["p_c_z"]] < self._sink_height_m)
+        sunk = (
+            o[FIELD_INDEX["q_k_L"]] >= SINK_DOWN_KNEE_RAD
+            and o[FIELD_INDEX["q_k_R"]] >= SINK_DOWN_KNEE_RAD
+            and o[FIELD_INDEX["p_c_z"]] < self._sink_height_m
+        )
         t = self.sim.time_s
         if not sunk:
             self._sunk_since = None

@@ -26,11 +26,15 @@ SINK_DOWN_MIN_S = 2.0
 STEADY_STATE_START_S = 12.0
 
 
-def sunk_down_mask(knee_left_rad: np.ndarray, knee_right_rad: np.ndarray, pelvis_z_m: np.ndarray,
-                   leg_length_m: float) -> np.ndarray:
+def sunk_down_mask(
+    knee_left_rad: np.ndarray, knee_right_rad: np.ndarray, pelvis_z_m: np.ndarray, leg_length_m: float
+) -> np.ndarray:
     """Per sample: does it satisfy the sink-down condition (before the duration requirement)?"""
-    return ((knee_left_rad >= SINK_DOWN_KNEE_RAD) & (knee_right_rad >= SINK_DOWN_KNEE_RAD)
-            & (pelvis_z_m < SINK_DOWN_HEIGHT_FRACTION * leg_length_m))
+    return (
+        (knee_left_rad >= SINK_DOWN_KNEE_RAD)
+        & (knee_right_rad >= SINK_DOWN_KNEE_RAD)
+        & (pelvis_z_m < SINK_DOWN_HEIGHT_FRACTION * leg_length_m)
+    )
 
 
 def sink_down_events(time_s: np.ndarray, mask: np.ndarray) -> list[tuple[float, float]]:
@@ -88,8 +92,12 @@ def summarize(columns: dict[str, np.ndarray], *, leg_length_m: float, mode: str)
             "min_duration_s": SINK_DOWN_MIN_S,
         },
         "touchdowns": steps,
-        "max_drag_force_N": float(np.max(np.abs(columns["drag_force_N"]))) if "drag_force_N" in columns else None,
-        "mean_drag_force_N": float(np.mean(np.abs(columns["drag_force_N"]))) if "drag_force_N" in columns else None,
+        "max_drag_force_N": float(np.max(np.abs(columns["drag_force_N"])))
+        if "drag_force_N" in columns
+        else None,
+        "mean_drag_force_N": float(np.mean(np.abs(columns["drag_force_N"])))
+        if "drag_force_N" in columns
+        else None,
     }
     if mode == "3d":
         summary["lateral_drift_m"] = float(y[-1] - y[0])

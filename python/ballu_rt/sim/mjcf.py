@@ -4,16 +4,20 @@ The model (SI units, radians):
 
 * ``pelvis``: root body. 3D mode: a free joint. 2D (sagittal) mode: slide x, slide z, hinge y (like
   Gymnasium's Hopper), so the robot walks in the XZ plane.
-* ``balloon``: the balloon cluster, rigidly above the pelvis (or on a passive pitch "neck" joint when the robot
-  file says so, as on BALLU2). Its mass is the balloons' shell plus the added mass of the entrained air; gravcomp
+* ``balloon``: the balloon cluster, rigidly above the pelvis (or on a passive pitch "neck" joint when the
+robot
+  file says so, as on BALLU2). Its mass is the balloons' shell plus the added mass of the entrained air;
+  gravcomp
   lifts it (see ``forces``). A site ``balloon_center`` carries the drag damper.
 * per leg ``{left,right}_femur`` on a passive ``*_hip`` hinge at the pelvis end, ``*_tibia`` on the ``*_knee``
   hinge (flexion positive, the foot swings backward; range from straight to the knee limit; a torsion spring
   whose preload holds the straight knee against its stop), and ``*_servo_arm`` on the ``*_motor`` hinge at the
   ankle. A spatial tendon ``*_tendon`` from the femur socket to the servo-arm tip, limited to the wire length:
-  a one-sided limit, so it can only pull (Appendix A.1's four-bar; the spring straightens the knee when slack).
+  a one-sided limit, so it can only pull (Appendix A.1's four-bar; the spring straightens the knee when
+  slack).
 * ``*_foot`` point-like sphere at the tibia's end: the walking contact. Knees and pelvis also collide with the
-  floor (only with the floor), so a robot that sinks all the way down rests on them instead of passing through.
+  floor (only with the floor), so a robot that sinks all the way down rests on them instead of passing
+  through.
 * actuators: ``*_servo`` (``intvelocity``: its activation is the servo's setpoint, moving at the rated speed
   towards the commanded extreme and stopping there; the output torque is limited to the rated torque) and
   ``balloon_drag`` (``damper``: force = −ctrl · velocity along the balloon's heading axis X).
@@ -53,8 +57,14 @@ def _vec(*xs: float) -> str:
     return " ".join(_f(x) for x in xs)
 
 
-def build_mjcf(robot, mode: str = "2d", *, drag: bool = True, timestep_s: float | None = None,
-               integrator: str | None = None) -> str:
+def build_mjcf(
+    robot,
+    mode: str = "2d",
+    *,
+    drag: bool = True,
+    timestep_s: float | None = None,
+    integrator: str | None = None,
+) -> str:
     """The MJCF XML of ``robot`` in ``mode`` ("2d" sagittal or "3d").
 
     ``drag=False`` leaves the drag damper out entirely (for benchmarks and for isolating effects in tests).
@@ -67,35 +77,46 @@ def build_mjcf(robot, mode: str = "2d", *, drag: bool = True, timestep_s: float 
     g = p.gravity_m_per_s2
     timestep_s = p.timestep_s if timestep_s is None else timestep_s
     integrator = p.integrator if integrator is None else integrator
-    bm = balloon_mass(buoyancy_N=p.buoyancy_N, shell_mass_kg=p.balloon_shell_mass_kg,
-                      air_density_kg_per_m3=p.air_density_kg_per_m3,
-                      added_mass_coefficient=p.added_mass_coefficient, gravity_m_per_s2=g)
+    bm = balloon_mass(
+        buoyancy_N=p.buoyancy_N,
+        shell_mass_kg=p.balloon_shell_mass_kg,
+        air_density_kg_per_m3=p.air_density_kg_per_m3,
+        added_mass_coefficient=p.added_mass_coefficient,
+        gravity_m_per_s2=g,
+    )
     half_width = p.pelvis_length_m / 2.0
     leg_len = p.femur_length_m + p.tibia_length_m
     standing_height = leg_len + p.foot_radius_m
     condim = 3 if mode == "2d" else 4  # 3D: torsional friction at the point foot (the rubber cone)
 
     if mode == "2d":
-        root = ('<joint name="root_x" type="slide" axis="1 0 0"/>'
-                '<joint name="root_z" type="slide" axis="0 0 1"/>'
-                '<joint name="root_pitch" type="hinge" axis="0 1 0"/>')
+        root = (
+            '<joint name="root_x" type="slide" axis="1 0 0"/>'
+            '<joint name="root_z" type="slide" axis="0 0 1"/>'
+            '<joint name="root_pitch" type="hinge" axis="0 1 0"/>'
+        )
     else:
         root = '<freejoint name="root"/>'
 
     balloon_joint = ""
     if p.neck_joint:
         # BALLU2's balloon tube slides into the pelvis slots and forms a passive pitch joint (section 2.2.3).
-        balloon_joint = (f'<joint name="neck" type="hinge" axis="0 1 0"'
-                         f' pos="{_vec(0, 0, -p.balloon_center_height_m)}" range="{_vec(p.neck_min_rad, p.neck_max_rad)}"'
-                         f' damping="{_f(p.neck_damping_N_m_s_per_rad)}"/>')
+        balloon_joint = (
+            f'<joint name="neck" type="hinge" axis="0 1 0"'
+            f' pos="{_vec(0, 0, -p.balloon_center_height_m)}" range="{_vec(p.neck_min_rad, p.neck_max_rad)}"'
+            f' damping="{_f(p.neck_damping_N_m_s_per_rad)}"/>'
+        )
     inertia = bm.shell_inertia_kg_m2
     balloon_xml = (
         f'<body name="balloon" pos="{_vec(0, 0, p.balloon_center_height_m)}" gravcomp="{_f(bm.gravcomp)}">'
-        f'{balloon_joint}'
-        f'<inertial pos="0 0 0" mass="{_f(bm.body_mass_kg)}" diaginertia="{_vec(inertia, inertia, inertia)}"/>'
-        f'<geom name="balloon_shape" type="sphere" size="{_f(bm.radius_m)}" mass="0" rgba="0.85 0.85 0.95 0.35"/>'
+        f"{balloon_joint}"
+        f'<inertial pos="0 0 0" mass="{_f(bm.body_mass_kg)}"'
+        f' diaginertia="{_vec(inertia, inertia, inertia)}"/>'
+        f'<geom name="balloon_shape" type="sphere" size="{_f(bm.radius_m)}" mass="0"'
+        ' rgba="0.85 0.85 0.95 0.35"/>'
         f'<site name="balloon_center" pos="0 0 0" size="{_f(_VIS_SITE_RADIUS_M)}"/>'
-        '</body>')
+        "</body>"
+    )
 
     legs, tendons, actuators = [], [], []
     r_t, r_f, r_m = p.tibia_to_servo_axis_m, p.femur_socket_m, p.servo_arm_m
@@ -107,9 +128,12 @@ def build_mjcf(robot, mode: str = "2d", *, drag: bool = True, timestep_s: float 
     <body name="{side}_femur" pos="{_vec(0, y, 0)}">
       <joint name="{side}_hip" type="hinge" axis="0 -1 0" range="{_vec(p.hip_min_rad, p.hip_max_rad)}"
              damping="{_f(p.hip_damping_N_m_s_per_rad)}"/>
-      <geom name="{side}_hip_mass" type="sphere" size="{_f(_VIS_ROD_RADIUS_M * 1.5)}" mass="{_f(p.hip_mass_kg)}"/>
-      <geom name="{side}_femur_link" type="capsule" fromto="{_vec(0, 0, femur_com_z + p.femur_length_m / 2,
-                                                                  0, 0, femur_com_z - p.femur_length_m / 2)}"
+      <geom name="{side}_hip_mass" type="sphere" size="{_f(_VIS_ROD_RADIUS_M * 1.5)}" mass="{
+            _f(p.hip_mass_kg)
+        }"/>
+      <geom name="{side}_femur_link" type="capsule" fromto="{
+            _vec(0, 0, femur_com_z + p.femur_length_m / 2, 0, 0, femur_com_z - p.femur_length_m / 2)
+        }"
             size="{_f(_VIS_ROD_RADIUS_M)}" mass="{_f(p.femur_mass_kg)}"/>
       <geom name="{side}_knee_upper" type="sphere" pos="{_vec(0, 0, -p.femur_length_m)}"
             size="{_f(_VIS_ROD_RADIUS_M * 1.5)}" mass="{_f(p.knee_mass_kg * p.knee_upper_mass_fraction)}"/>
@@ -120,18 +144,27 @@ def build_mjcf(robot, mode: str = "2d", *, drag: bool = True, timestep_s: float 
                damping="{_f(p.knee_damping_N_m_s_per_rad)}"/>
         <geom name="{side}_knee_lower" type="sphere" size="{_f(_VIS_ROD_RADIUS_M * 1.5)}"
               mass="{_f(p.knee_mass_kg * (1.0 - p.knee_upper_mass_fraction))}" contype="0" conaffinity="1"/>
-        <geom name="{side}_tibia_link" type="capsule" fromto="{_vec(0, 0, tibia_com_z + p.tibia_length_m / 2,
-                                                                    0, 0, tibia_com_z - p.tibia_length_m / 2)}"
+        <geom name="{side}_tibia_link" type="capsule" fromto="{
+            _vec(0, 0, tibia_com_z + p.tibia_length_m / 2, 0, 0, tibia_com_z - p.tibia_length_m / 2)
+        }"
               size="{_f(_VIS_ROD_RADIUS_M)}" mass="{_f(p.tibia_mass_kg)}"/>
-        <geom name="{side}_foot_mass" type="sphere" pos="{_vec(0, 0, foot_com_z)}" size="{_f(p.foot_radius_m)}"
+        <geom name="{side}_foot_mass" type="sphere" pos="{_vec(0, 0, foot_com_z)}" size="{
+            _f(p.foot_radius_m)
+        }"
               mass="{_f(p.foot_mass_kg - _HORN_TOKEN_MASS_KG)}" rgba="0.3 0.3 0.35 1"/>
-        <geom name="{side}_foot" type="sphere" pos="{_vec(0, 0, -p.tibia_length_m)}" size="{_f(p.foot_radius_m)}"
+        <geom name="{side}_foot" type="sphere" pos="{_vec(0, 0, -p.tibia_length_m)}" size="{
+            _f(p.foot_radius_m)
+        }"
               mass="0" contype="0" conaffinity="1" condim="{condim}" rgba="0.1 0.1 0.1 1"
               friction="{_vec(p.foot_friction, p.foot_torsional_friction_m, 0.0)}"/>
         <body name="{side}_servo_arm" pos="{_vec(0, 0, -r_t)}">
-          <joint name="{side}_motor" type="hinge" axis="0 -1 0" range="{_vec(p.motor_min_rad, p.motor_max_rad)}"
+          <joint name="{side}_motor" type="hinge" axis="0 -1 0" range="{
+            _vec(p.motor_min_rad, p.motor_max_rad)
+        }"
                  armature="{_f(p.servo_armature_kg_m2)}"/>
-          <inertial pos="0 0 0" mass="{_f(_HORN_TOKEN_MASS_KG)}" diaginertia="{_vec(*[_HORN_TOKEN_INERTIA_KG_M2] * 3)}"/>
+          <inertial pos="0 0 0" mass="{_f(_HORN_TOKEN_MASS_KG)}" diaginertia="{
+            _vec(*[_HORN_TOKEN_INERTIA_KG_M2] * 3)
+        }"/>
           <geom name="{side}_servo_horn" type="capsule" fromto="{_vec(0, 0, 0, 0, 0, r_m)}"
                 size="{_f(_VIS_ROD_RADIUS_M / 2)}" mass="0" rgba="0.9 0.6 0.1 1"/>
           <site name="{side}_arm_tip" pos="{_vec(0, 0, r_m)}" size="{_f(_VIS_SITE_RADIUS_M)}"/>
@@ -141,16 +174,19 @@ def build_mjcf(robot, mode: str = "2d", *, drag: bool = True, timestep_s: float 
         tendons.append(
             f'<spatial name="{side}_tendon" limited="true" range="{_vec(0, p.tendon_length_m)}"'
             f' solreflimit="{_vec(*TENDON_SOLREF)}" width="0.0015" rgba="0.9 0.9 0.2 1">'
-            f'<site site="{side}_socket"/><site site="{side}_arm_tip"/></spatial>')
+            f'<site site="{side}_socket"/><site site="{side}_arm_tip"/></spatial>'
+        )
         actuators.append(
             f'<intvelocity name="{side}_servo" joint="{side}_motor" kp="{_f(p.servo_gain_N_m_per_rad)}"'
             f' kv="{_f(p.servo_velocity_gain_N_m_s_per_rad)}"'
             f' actrange="{_vec(p.motor_relaxed_rad, p.motor_bent_rad)}"'
             f' ctrlrange="{_vec(-p.servo_speed_rad_per_s, p.servo_speed_rad_per_s)}"'
-            f' forcerange="{_vec(-p.servo_torque_N_m, p.servo_torque_N_m)}"/>')
+            f' forcerange="{_vec(-p.servo_torque_N_m, p.servo_torque_N_m)}"/>'
+        )
     if drag:
-        actuators.append('<damper name="balloon_drag" site="balloon_center" gear="1 0 0 0 0 0" kv="1"'
-                         ' ctrlrange="0 1e6"/>')
+        actuators.append(
+            '<damper name="balloon_drag" site="balloon_center" gear="1 0 0 0 0 0" kv="1" ctrlrange="0 1e6"/>'
+        )
 
     pelvis_mass = p.pelvis_mass_kg + p.counterweight_kg  # the calibration counterweight rides on the pelvis
     xml = f"""<mujoco model={quoteattr(f"{p.name}_{mode}")}>
@@ -195,5 +231,3 @@ def standing_height_m(robot) -> float:
 
     p = robot if isinstance(robot, SimParameters) else SimParameters.from_robot(robot)
     return p.femur_length_m + p.tibia_length_m + p.foot_radius_m
-
-

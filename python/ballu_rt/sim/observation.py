@@ -16,8 +16,8 @@ velocities in m/s, angles in radians, durations in seconds.
 | ``p_FF_x``, ``p_FF_z`` | p_FF | front foot tip (the foot farther along the heading) |
 | ``p_HF_x``, ``p_HF_z`` | p_HF | hind foot tip |
 | ``q_n`` / ``w_n`` | q_n, ω_n | neck angle and rate (0 when the balloons are rigidly mounted) |
-| ``q_h_L``, ``q_h_R`` ... | q_h, q_k, q_m | hip, knee, motor angles per leg (hip positive = foot forward as in A.2, knee |
-| | | positive = flexed, motor = servo horn angle of the four-bar) |
+| ``q_h_L``, ``q_h_R`` ... | q_h, q_k, q_m | hip, knee, motor angles per leg (hip positive = foot forward |
+| | | as in A.2; knee positive = flexed; motor = the four-bar's servo horn angle) |
 | ``w_h_L`` ... | ω_h, ω_k, ω_m | the matching joint rates |
 | ``contact_L``, ``contact_R`` | — | 1 if that foot touches the floor |
 | ``cmd_L``, ``cmd_R`` | — | the knee command in force (1 = bent) |
@@ -26,14 +26,44 @@ velocities in m/s, angles in radians, durations in seconds.
 from __future__ import annotations
 
 OBSERVATION_FIELDS: tuple[str, ...] = (
-    "t_phase", "phase_ds", "t_act_L", "t_act_R",
-    "p_c_x", "p_c_y", "p_c_z", "v_c_x", "v_c_y", "v_c_z",
-    "p_b_x", "v_b_x",
-    "alpha_p", "beta_p", "gamma_p",
-    "s", "p_FF_x", "p_FF_z", "p_HF_x", "p_HF_z",
-    "q_n", "q_h_L", "q_h_R", "q_k_L", "q_k_R", "q_m_L", "q_m_R",
-    "w_n", "w_h_L", "w_h_R", "w_k_L", "w_k_R", "w_m_L", "w_m_R",
-    "contact_L", "contact_R", "cmd_L", "cmd_R",
+    "t_phase",
+    "phase_ds",
+    "t_act_L",
+    "t_act_R",
+    "p_c_x",
+    "p_c_y",
+    "p_c_z",
+    "v_c_x",
+    "v_c_y",
+    "v_c_z",
+    "p_b_x",
+    "v_b_x",
+    "alpha_p",
+    "beta_p",
+    "gamma_p",
+    "s",
+    "p_FF_x",
+    "p_FF_z",
+    "p_HF_x",
+    "p_HF_z",
+    "q_n",
+    "q_h_L",
+    "q_h_R",
+    "q_k_L",
+    "q_k_R",
+    "q_m_L",
+    "q_m_R",
+    "w_n",
+    "w_h_L",
+    "w_h_R",
+    "w_k_L",
+    "w_k_R",
+    "w_m_L",
+    "w_m_R",
+    "contact_L",
+    "contact_R",
+    "cmd_L",
+    "cmd_R",
 )
 
 FIELD_INDEX: dict[str, int] = {name: i for i, name in enumerate(OBSERVATION_FIELDS)}

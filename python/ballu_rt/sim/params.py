@@ -1,7 +1,8 @@
 """What the simulator needs from a robot file, flattened and in SI units.
 
 ``SimParameters.from_robot`` is the one place that knows the robot file's field names; everything in
-``ballu_rt.sim`` reads parameters from a ``SimParameters``. Nothing here is a physical constant: every value is
+``ballu_rt.sim`` reads parameters from a ``SimParameters``. Nothing here is a physical constant: every
+value is
 copied or derived (e.g. the four-bar's wire length from its bend angle) from the ``Robot`` object.
 """
 
@@ -80,7 +81,9 @@ class SimParameters:
 
     @property
     def leg_mass_kg(self) -> float:
-        return self.hip_mass_kg + self.femur_mass_kg + self.knee_mass_kg + self.tibia_mass_kg + self.foot_mass_kg
+        return (
+            self.hip_mass_kg + self.femur_mass_kg + self.knee_mass_kg + self.tibia_mass_kg + self.foot_mass_kg
+        )
 
     @property
     def robot_mass_kg(self) -> float:

@@ -1,4 +1,5 @@
-"""The dissertation's figures for a run: Fig. 4.6 (CoM path, p_x, p_z, v_x over time) and Fig. 4.7 (height phase
+"""The dissertation's figures for a run: Fig. 4.6 (CoM path, p_x, p_z, v_x over time) and Fig. 4.7 (height
+phase
 plot, early and late), plus a top view for 3D runs (Fig. 4.13)."""
 
 from __future__ import annotations
@@ -33,8 +34,11 @@ def plot_walk(columns: dict[str, np.ndarray], out_dir: str | Path, *, title: str
     ax = axes[0, 0]
     ax.plot(x, z, lw=1)
     ax.set(xlabel="p_x [m]", ylabel="p_z [m]", title="(A) CoM of the pelvis, sagittal plane")
-    for ax, values, label, name in ((axes[0, 1], x, "p_x [m]", "(B) p_x"), (axes[1, 0], z, "p_z [m]", "(C) p_z"),
-                                    (axes[1, 1], vx, "v_x [m/s]", "(D) v_x")):
+    for ax, values, label, name in (
+        (axes[0, 1], x, "p_x [m]", "(B) p_x"),
+        (axes[1, 0], z, "p_z [m]", "(C) p_z"),
+        (axes[1, 1], vx, "v_x [m/s]", "(D) v_x"),
+    ):
         _shade_double_support(ax, t, ds)
         ax.plot(t, values, lw=1)
         ax.set(xlabel="t [s]", ylabel=label, title=f"{name} (shaded: double support)")
@@ -47,7 +51,10 @@ def plot_walk(columns: dict[str, np.ndarray], out_dir: str | Path, *, title: str
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True, sharex=True, sharey=True)
     early = t <= min(10.0, STEADY_STATE_START_S)
     late = t >= STEADY_STATE_START_S
-    for ax, sel, name in ((axes[0], early, "(A) 0 s ≤ t ≤ 10 s"), (axes[1], late, f"(B) t ≥ {STEADY_STATE_START_S:g} s")):
+    for ax, sel, name in (
+        (axes[0], early, "(A) 0 s ≤ t ≤ 10 s"),
+        (axes[1], late, f"(B) t ≥ {STEADY_STATE_START_S:g} s"),
+    ):
         if np.any(sel):
             ax.plot(z[sel], vz[sel], lw=0.8)
         ax.set(xlabel="p_z [m]", ylabel="v_z [m/s]", title=name)

@@ -41,7 +41,8 @@ PHASE_DS, PHASE_SS, PHASE_AIR = "DS", "SS", "AIR"
 class InitialState:
     """A start state. Feet are put on the floor: the pelvis height is chosen so the lowest foot just touches.
 
-    Hip angles positive = foot forward; knee angles positive = flexed. A knee angle of None (the default) or one
+    Hip angles positive = foot forward; knee angles positive = flexed. A knee angle of None (the default)
+    or one
     straighter than the relaxed four-bar allows is replaced by the relaxed knee angle (the wire just taut).
     ``v_x_m_per_s`` is given to the whole robot (pelvis and balloon alike), as Fig. 4.10's disturbed start.
     """
@@ -60,8 +61,11 @@ class InitialState:
     @classmethod
     def sample(cls, rng: np.random.Generator) -> InitialState:
         """A random standing start: legs splayed up to ±0.15 rad, forward speed in [-0.05, 0.2] m/s."""
-        return cls(hip_left_rad=float(rng.uniform(-0.15, 0.15)), hip_right_rad=float(rng.uniform(-0.15, 0.15)),
-                   v_x_m_per_s=float(rng.uniform(-0.05, 0.2)))
+        return cls(
+            hip_left_rad=float(rng.uniform(-0.15, 0.15)),
+            hip_right_rad=float(rng.uniform(-0.15, 0.15)),
+            v_x_m_per_s=float(rng.uniform(-0.05, 0.2)),
+        )
 
 
 class BalluSim:
@@ -76,9 +80,16 @@ class BalluSim:
         timestep_s: physics step (default: the robot file's simulation.timestep_s).
     """
 
-    def __init__(self, robot: Any = "ballu2", mode: str = "2d", *, overrides: dict[str, Any] | None = None,
-                 drag: bool = True, control_period_s: float = DEFAULT_CONTROL_PERIOD_S,
-                 timestep_s: float | None = None) -> None:
+    def __init__(
+        self,
+        robot: Any = "ballu2",
+        mode: str = "2d",
+        *,
+        overrides: dict[str, Any] | None = None,
+        drag: bool = True,
+        control_period_s: float = DEFAULT_CONTROL_PERIOD_S,
+        timestep_s: float | None = None,
+    ) -> None:
         if mode not in MODES:
             raise BalluError(f"sim mode must be one of {MODES}, got {mode!r}")
         self.params = _resolve_params(robot, overrides)
@@ -87,7 +98,9 @@ class BalluSim:
         timestep_s = self.params.timestep_s if timestep_s is None else timestep_s
         substeps = control_period_s / timestep_s
         if substeps < 1 or abs(substeps - round(substeps)) > 1e-9:
-            raise BalluError(f"control period {control_period_s} s is not a whole number of {timestep_s} s steps")
+            raise BalluError(
+                f"control period {control_period_s} s is not a whole number of {timestep_s} s steps"
+            )
         self.substeps = round(substeps)
         self.control_period_s = self.substeps * timestep_s
         self.xml = build_mjcf(self.params, mode, drag=drag, timestep_s=timestep_s)
@@ -129,12 +142,14 @@ class BalluSim:
         self._vel6 = np.zeros(6)
 
     def _set_reference_configuration(self) -> None:
-        """Give the wire limits the constraint weight of the relaxed stance, not of MuJoCo's straight-knee qpos0.
+        """Give the wire limits the constraint weight of the relaxed stance, not of MuJoCo's straight-knee
+        qpos0.
 
         MuJoCo scales a constraint's softness by the inverse inertia it "sees" in the reference configuration
         (``tendon_invweight0``). With straight knees the A.1 four-bar sits at its dead centre (socket, knee,
         servo axis and horn tip on one line): the wire has no lever arm, its inverse weight is 0 and the wire
-        limit becomes infinitely hard, so the solver blows up on the first small stretch. The relaxed stance is
+        limit becomes infinitely hard, so the solver blows up on the first small stretch. The relaxed
+        stance is
         the configuration in which the wire is actually taut, so its inverse weight is computed there.
         """
         m, d, p = self.model, self.data, self.params
@@ -208,16 +223,16 @@ class BalluSim:
             d.qpos[self._root_pitch[0]] = pitch
         else:
             qa = self._root[0]
-            d.qpos[qa:qa + 3] = (x, y, z)
+            d.qpos[qa : qa + 3] = (x, y, z)
             quat = np.zeros(4)
             qz = np.array([math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)])
             qy = np.array([math.cos(pitch / 2), 0, math.sin(pitch / 2), 0])
             mujoco.mju_mulQuat(quat, qz, qy)
-            d.qpos[qa + 3:qa + 7] = quat
+            d.qpos[qa + 3 : qa + 7] = quat
 
     def set_knee_command(self, knee_cmd: tuple[int, int] | np.ndarray) -> None:
         """Latch a knee command (left, right); each value 0 (relaxed) or 1 (bent)."""
-        left, right = (int(round(float(c))) for c in knee_cmd)
+        left, right = (round(float(c)) for c in knee_cmd)
         if left not in (0, 1) or right not in (0, 1):
             raise BalluError(f"knee commands must be 0 or 1, got {tuple(knee_cmd)}")
         speed = self.params.servo_speed_rad_per_s
@@ -230,7 +245,8 @@ class BalluSim:
         self._cmd = (left, right)
 
     def step(self, knee_cmd: tuple[int, int] | np.ndarray | None = None) -> dict[str, float]:
-        """Advance one control period with ``knee_cmd`` (None keeps the last command); returns the observation."""
+        """Advance one control period with ``knee_cmd`` (None keeps the last command); returns the
+        observation."""
         self.step_physics(knee_cmd, self.substeps)
         return self.observe()
 
@@ -256,7 +272,6 @@ class BalluSim:
 
     def _drag_scale(self, pitch_rad: float, yaw_rad: float) -> float:
         """The table's bilinear factor (same as ``DragTable.scale_at``), for one scalar pair without numpy."""
-        tab = self.drag_table
         ps, ys = self._drag_axes
         p = min(max(math.degrees(pitch_rad), ps[0]), ps[-1])
         y = min(max(math.degrees(yaw_rad), ys[0]), ys[-1])
@@ -265,8 +280,12 @@ class BalluSim:
         tp = (p - ps[i]) / (ps[i + 1] - ps[i])
         ty = (y - ys[j]) / (ys[j + 1] - ys[j])
         s = self._drag_grid
-        return ((1 - tp) * (1 - ty) * s[i][j] + tp * (1 - ty) * s[i + 1][j]
-                + (1 - tp) * ty * s[i][j + 1] + tp * ty * s[i + 1][j + 1])
+        return (
+            (1 - tp) * (1 - ty) * s[i][j]
+            + tp * (1 - ty) * s[i + 1][j]
+            + (1 - tp) * ty * s[i][j + 1]
+            + tp * ty * s[i + 1][j + 1]
+        )
 
     # ------------------------------------------------------------------ state read-out
     def foot_normal_forces_N(self) -> tuple[float, float]:
@@ -353,8 +372,11 @@ class BalluSim:
         if self._neck is not None:
             o[fi["q_n"]], o[fi["w_n"]] = d.qpos[self._neck[0]], d.qvel[self._neck[1]]
         for side, k in (("L", 0), ("R", 1)):
-            for joint, q, w in ((self._hip[k], "q_h_", "w_h_"), (self._knee[k], "q_k_", "w_k_"),
-                                (self._motor[k], "q_m_", "w_m_")):
+            for joint, q, w in (
+                (self._hip[k], "q_h_", "w_h_"),
+                (self._knee[k], "q_k_", "w_k_"),
+                (self._motor[k], "q_m_", "w_m_"),
+            ):
                 o[fi[q + side]] = d.qpos[joint[0]]
                 o[fi[w + side]] = d.qvel[joint[1]]
         left_n, right_n = self._foot_forces
@@ -375,7 +397,9 @@ def _zyx_euler(rot: np.ndarray) -> tuple[float, float, float]:
 def _resolve_params(robot: Any, overrides: dict[str, Any] | None) -> SimParameters:
     if isinstance(robot, SimParameters):
         if overrides:
-            raise BalluError("overrides apply to a Robot, not to SimParameters (use SimParameters.with_values)")
+            raise BalluError(
+                "overrides apply to a Robot, not to SimParameters (use SimParameters.with_values)"
+            )
         return robot
     if isinstance(robot, str):
         from ballu_rt.robot import load_robot

@@ -1,6 +1,7 @@
 """Recording a run: one row per control period, the observation plus the raw MuJoCo state for replay.
 
-The trace keeps, per control step, the time, the observation vector (``OBSERVATION_FIELDS``), the feet's normal
+The trace keeps, per control step, the time, the observation vector (``OBSERVATION_FIELDS``), the feet's
+normal
 forces and the drag force, and ``qpos`` (so a video can be rendered afterwards, even in another process).
 It is saved as NPZ (all of it, with field names) or CSV (the named columns, no qpos).
 """
@@ -54,8 +55,15 @@ class Trace:
 
     def save_npz(self, path: str | Path) -> Path:
         path = Path(path)
-        np.savez_compressed(path, table=self.table, qpos=self.qpos, columns=np.array(self.columns),
-                            mode=self.mode, robot=self.robot, control_period_s=self.control_period_s)
+        np.savez_compressed(
+            path,
+            table=self.table,
+            qpos=self.qpos,
+            columns=np.array(self.columns),
+            mode=self.mode,
+            robot=self.robot,
+            control_period_s=self.control_period_s,
+        )
         return path
 
     def save_csv(self, path: str | Path) -> Path:
@@ -70,8 +78,12 @@ class Trace:
     @classmethod
     def load_npz(cls, path: str | Path) -> Trace:
         with np.load(path) as z:
-            trace = cls(mode=str(z["mode"]), robot=str(z["robot"]), control_period_s=float(z["control_period_s"]),
-                        columns=tuple(str(c) for c in z["columns"]))
+            trace = cls(
+                mode=str(z["mode"]),
+                robot=str(z["robot"]),
+                control_period_s=float(z["control_period_s"]),
+                columns=tuple(str(c) for c in z["columns"]),
+            )
             trace._rows = list(z["table"])
             trace._qpos = list(z["qpos"])
         return trace

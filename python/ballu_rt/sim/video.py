@@ -1,6 +1,7 @@
 """Offscreen rendering of a recorded run (``MUJOCO_GL=egl``): MP4 through imageio-ffmpeg, GIF as fallback.
 
-Rendering replays the trace's ``qpos`` in the model, so it can run after the simulation (or in another process:
+Rendering replays the trace's ``qpos`` in the model, so it can run after the simulation (or in another
+process:
 Mesa's EGL and torch must not be loaded in the wrong order in one process, see notes/modeling.md).
 """
 
@@ -16,8 +17,15 @@ DEFAULT_FPS = 8
 DEFAULT_SIZE = (256, 192)
 
 
-def render_frames(model, qpos: np.ndarray, times_s: np.ndarray, *, fps: int = DEFAULT_FPS,
-                  size: tuple[int, int] = DEFAULT_SIZE, progress: bool = False):
+def render_frames(
+    model,
+    qpos: np.ndarray,
+    times_s: np.ndarray,
+    *,
+    fps: int = DEFAULT_FPS,
+    size: tuple[int, int] = DEFAULT_SIZE,
+    progress: bool = False,
+):
     """Yield RGB frames (H×W×3 uint8) at ``fps``, a camera tracking the pelvis from the side."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     import mujoco
@@ -47,8 +55,16 @@ def render_frames(model, qpos: np.ndarray, times_s: np.ndarray, *, fps: int = DE
         renderer.close()
 
 
-def write_video(model, qpos: np.ndarray, times_s: np.ndarray, out_stem: str | Path, *, fps: int = DEFAULT_FPS,
-                size: tuple[int, int] = DEFAULT_SIZE, progress: bool = False) -> Path:
+def write_video(
+    model,
+    qpos: np.ndarray,
+    times_s: np.ndarray,
+    out_stem: str | Path,
+    *,
+    fps: int = DEFAULT_FPS,
+    size: tuple[int, int] = DEFAULT_SIZE,
+    progress: bool = False,
+) -> Path:
     """Write ``out_stem``.mp4 (or ``.gif`` if no ffmpeg is available); return the file written."""
     import imageio.v2 as imageio
 

@@ -25,8 +25,15 @@ def make_controller(name: str, **kwargs: Any) -> Callable[[float, dict[str, floa
     raise BalluError(f"unknown controller {name!r} (available: {', '.join(CONTROLLERS)})")
 
 
-def simulate(sim: BalluSim, controller: Callable[[float, dict[str, float]], tuple[int, int]], duration_s: float,
-             *, seed: int | None = None, initial: InitialState | None = None, progress: bool = False) -> Trace:
+def simulate(
+    sim: BalluSim,
+    controller: Callable[[float, dict[str, float]], tuple[int, int]],
+    duration_s: float,
+    *,
+    seed: int | None = None,
+    initial: InitialState | None = None,
+    progress: bool = False,
+) -> Trace:
     """Reset ``sim`` and run ``controller`` for ``duration_s``; return the recorded trace."""
     obs = sim.reset(seed=seed, initial=initial)
     trace = Trace(mode=sim.mode, robot=sim.params.name, control_period_s=sim.control_period_s)
@@ -47,10 +54,21 @@ def simulate(sim: BalluSim, controller: Callable[[float, dict[str, float]], tupl
     return trace
 
 
-def run_walk(out_dir: str | Path, *, robot: str = "ballu2", mode: str = "2d", duration_s: float = 30.0,
-             controller: str = "pattern", seed: int | None = None, overrides: dict[str, Any] | None = None,
-             initial: InitialState | None = None, trace_format: str = "npz", video: bool = True,
-             fps: int | None = None, progress: bool = True) -> dict:
+def run_walk(
+    out_dir: str | Path,
+    *,
+    robot: str = "ballu2",
+    mode: str = "2d",
+    duration_s: float = 30.0,
+    controller: str = "pattern",
+    seed: int | None = None,
+    overrides: dict[str, Any] | None = None,
+    initial: InitialState | None = None,
+    trace_format: str = "npz",
+    video: bool = True,
+    fps: int | None = None,
+    progress: bool = True,
+) -> dict:
     """Run and write ``summary.json``, the trace, the figures and the video into ``out_dir``."""
     if trace_format not in ("npz", "csv"):
         raise BalluError(f"trace format must be npz or csv, got {trace_format!r}")
@@ -59,21 +77,37 @@ def run_walk(out_dir: str | Path, *, robot: str = "ballu2", mode: str = "2d", du
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     sim = BalluSim(robot, mode, overrides=overrides)
-    trace = simulate(sim, make_controller(controller), duration_s, seed=seed, initial=initial, progress=progress)
+    trace = simulate(
+        sim, make_controller(controller), duration_s, seed=seed, initial=initial, progress=progress
+    )
     columns = trace.as_dict()
     summary = summarize(columns, leg_length_m=sim.leg_length_m, mode=mode)
-    summary.update(robot=robot, controller=controller, seed=seed, overrides=dict(overrides or {}),
-                   control_period_s=sim.control_period_s, timestep_s=float(sim.model.opt.timestep))
-    files = {"trace": str((trace.save_npz(out / "trace.npz") if trace_format == "npz"
-                           else trace.save_csv(out / "trace.csv")).name)}
+    summary.update(
+        robot=robot,
+        controller=controller,
+        seed=seed,
+        overrides=dict(overrides or {}),
+        control_period_s=sim.control_period_s,
+        timestep_s=float(sim.model.opt.timestep),
+    )
+    files = {
+        "trace": str(
+            (
+                trace.save_npz(out / "trace.npz")
+                if trace_format == "npz"
+                else trace.save_csv(out / "trace.csv")
+            ).name
+        )
+    }
     from ballu_rt.sim.plots import plot_walk
 
     files["plots"] = [p.name for p in plot_walk(columns, out, title=f"({robot}, {mode}, {controller})")]
     if video:
         from ballu_rt.sim.video import DEFAULT_FPS, write_video
 
-        path = write_video(sim.model, trace.qpos, columns["time_s"], out / "walk", fps=fps or DEFAULT_FPS,
-                           progress=progress)
+        path = write_video(
+            sim.model, trace.qpos, columns["time_s"], out / "walk", fps=fps or DEFAULT_FPS, progress=progress
+        )
         files["video"] = path.name
     summary["files"] = files
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
