@@ -151,3 +151,27 @@ def launch(tmp_path: Path, runtime_env: dict[str, str]) -> Iterator[Callable[...
     for up in ups:
         with contextlib.suppress(Exception):
             up.close()
+
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture
+def launch_file(tmp_path: Path, runtime_env: dict[str, str]) -> Iterator[Callable[..., Up]]:
+    """``launch_file(path, extra_args=None, namespace=None) -> Up`` for a launch file of the repository."""
+    ups: list[Up] = []
+
+    def start(config: str | Path, extra: list[str] | None = None, *, namespace: str | None = None,
+              wait: bool = True) -> Up:
+        n = next(_counter)
+        up = Up(REPO / config, namespace or f"t{os.getpid()}x{n}", runtime_env, tmp_path / f"run{n}", extra)
+        ups.append(up)
+        if wait:
+            up.wait_socket()
+        return up
+
+    yield start
+    for up in ups:
+        with contextlib.suppress(Exception):
+            up.close()
+

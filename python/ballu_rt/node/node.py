@@ -99,15 +99,16 @@ class TickPartner:
             pass
         return pid
 
-    def wait_for(self, sim_time_ns: int, node: Node, timeout_s: float | None = None) -> bool:
+    def wait_for(self, sim_time_ns: int, node: Node, timeout_s: float | None = None, *,
+                 even_if_stopping: bool = False) -> bool:
         """Block until the partner acknowledged ``sim_time_ns``; False after the timeout (a warning is logged,
-        at most once per timeout period) or when ``node`` is asked to stop."""
+        at most once per timeout period) or when ``node`` is asked to stop (unless ``even_if_stopping``)."""
         deadline = time.monotonic() + (self.timeout_s if timeout_s is None else timeout_s)
         while not self.acknowledged(sim_time_ns):
             left = deadline - time.monotonic()
-            if left <= 0 or node.stopping:
+            if left <= 0 or (node.stopping and not even_if_stopping):
                 now = time.monotonic()
-                if not node.stopping and now - self._warned_at >= self.timeout_s:
+                if left <= 0 and now - self._warned_at >= self.timeout_s:
                     pid = self.alive_pid()
                     state = f"pid {pid} alive" if pid else "not running"
                     log.warning("%s: %s has not handled sim time %.3f s within %.1f s (%s)", node.name,

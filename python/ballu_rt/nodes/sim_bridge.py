@@ -263,8 +263,12 @@ class SimBridgeNode(Node):
             end = time.monotonic_ns()
             self.stats.record(0, end - t0, end)
             self.heartbeat(force=True)
+        # Stopping (duration reached or SIGTERM): let the partners finish the last published tick, so that the
+        # log holds every record of every tick (the supervisor stops the bridge first, its partners after).
+        for p in self.partners:
+            if p.name not in self._absent:
+                p.wait_for(self.sim_time_ns, self, even_if_stopping=True)
         if self.done():
-            self._wait_for_acks()  # let the partners finish the last tick: the log then holds all of it
             raise NodeStop(f"reached {self.end_ns * 1e-9:g} simulated seconds")
 
     def _wait_for_partners_to_start(self) -> None:
