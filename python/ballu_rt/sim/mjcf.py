@@ -57,6 +57,24 @@ def _vec(*xs: float) -> str:
     return " ".join(_f(x) for x in xs)
 
 
+def _sensors(p) -> str:
+    """The read-out ``BalluSim.observe`` uses: one ``sensordata`` snapshot, computed by MuJoCo in C."""
+    out = []
+    for side in ("left", "right"):
+        out.append(f'<touch name="{side}_touch" site="{side}_foot_touch"/>')
+        out.append(f'<framepos name="{side}_foot_tip" objtype="site" objname="{side}_foot_tip"/>')
+    for name, site in (("pelvis", "pelvis_center"), ("balloon", "balloon_center")):
+        out.append(f'<framepos name="{name}_pos" objtype="site" objname="{site}"/>')
+        out.append(f'<framelinvel name="{name}_linvel" objtype="site" objname="{site}"/>')
+    out.append('<framequat name="pelvis_quat" objtype="site" objname="pelvis_center"/>')
+    out.append('<framexaxis name="balloon_heading" objtype="site" objname="balloon_center"/>')
+    joints = (["neck"] if p.neck_joint else []) + [f"{side}_{j}" for side in ("left", "right")
+                                                   for j in ("hip", "knee", "motor")]
+    for j in joints:
+        out.append(f'<jointpos name="{j}_pos" joint="{j}"/><jointvel name="{j}_vel" joint="{j}"/>')
+    return "".join(out)
+
+
 def build_mjcf(
     robot,
     mode: str = "2d",
@@ -157,6 +175,10 @@ def build_mjcf(
         }"
               mass="0" contype="0" conaffinity="1" condim="{condim}" rgba="0.1 0.1 0.1 1"
               friction="{_vec(p.foot_friction, p.foot_torsional_friction_m, 0.0)}"/>
+        <site name="{side}_foot_touch" pos="{_vec(0, 0, -p.tibia_length_m)}" size="{_f(2 * p.foot_radius_m)}"
+              rgba="0 0 0 0"/>
+        <site name="{side}_foot_tip" pos="{_vec(0, 0, -p.tibia_length_m - p.foot_radius_m)}"
+              size="{_f(_VIS_SITE_RADIUS_M)}" rgba="0 0 0 0"/>
         <body name="{side}_servo_arm" pos="{_vec(0, 0, -r_t)}">
           <joint name="{side}_motor" type="hinge" axis="0 -1 0" range="{
             _vec(p.motor_min_rad, p.motor_max_rad)
@@ -220,6 +242,9 @@ def build_mjcf(
   <actuator>
     {"".join(actuators)}
   </actuator>
+  <sensor>
+    {_sensors(p)}
+  </sensor>
 </mujoco>
 """
     return xml

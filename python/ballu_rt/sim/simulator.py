@@ -139,7 +139,34 @@ class BalluSim:
         else:
             self._root = jnt("root")
         self._z0 = float(m.body_pos[self._pelvis][2])
-        self._vel6 = np.zeros(6)
+        self._servo_speed = float(self.params.servo_speed_rad_per_s)
+
+        def sensor(name: str) -> slice:
+            sid = m.sensor(name).id
+            adr = int(m.sensor_adr[sid])
+            return slice(adr, adr + int(m.sensor_dim[sid]))
+
+        self._s_touch = (sensor("left_touch").start, sensor("right_touch").start)
+        self._s_tip = (sensor("left_foot_tip"), sensor("right_foot_tip"))
+        self._s_pelvis_pos, self._s_pelvis_vel = sensor("pelvis_pos"), sensor("pelvis_linvel")
+        self._s_pelvis_quat = sensor("pelvis_quat")
+        self._s_balloon_pos, self._s_balloon_vel = sensor("balloon_pos"), sensor("balloon_linvel")
+        self._s_heading = sensor("balloon_heading")
+        # Joint read-outs gathered in one fancy-index: observation slot <- sensordata slot.
+        fi = FIELD_INDEX
+        dst, src = [], []
+        joints = [("n", "neck")] if self.params.neck_joint else []
+        joints += [(f"{j}_{s}", f"{side}_{name}") for s, side in (("L", "left"), ("R", "right"))
+                   for j, name in (("h", "hip"), ("k", "knee"), ("m", "motor"))]
+        for key, joint in joints:
+            dst += [fi[f"q_{key}"], fi[f"w_{key}"]]
+            src += [sensor(f"{joint}_pos").start, sensor(f"{joint}_vel").start]
+        for field, sl in (("p_c_x", self._s_pelvis_pos), ("v_c_x", self._s_pelvis_vel)):
+            dst += [fi[field], fi[field] + 1, fi[field] + 2]
+            src += [sl.start, sl.start + 1, sl.start + 2]
+        dst += [fi["p_b_x"], fi["v_b_x"]]
+        src += [self._s_balloon_pos.start, self._s_balloon_vel.start]
+        self._obs_dst, self._obs_src = np.array(dst), np.array(src)
 
     def _set_reference_configuration(self) -> None:
         """Give the wire limits the constraint weight of the relaxed stance, not of MuJoCo's straight-knee
@@ -208,6 +235,8 @@ class BalluSim:
             d.qvel[self._root[1] + 2] = initial.v_z_m_per_s
         mujoco.mj_forward(m, d)
         self._cmd = (0, 0)
+        for servo in self._servo:
+            d.ctrl[servo] = -self._servo_speed  # relaxed: setpoint held at the relaxed end
         self._act_since = [math.nan, math.nan]
         self._foot_forces = self.foot_normal_forces_N()
         self._phase = self._contact_phase()
@@ -232,14 +261,17 @@ class BalluSim:
 
     def set_knee_command(self, knee_cmd: tuple[int, int] | np.ndarray) -> None:
         """Latch a knee command (left, right); each value 0 (relaxed) or 1 (bent)."""
-        left, right = (round(float(c)) for c in knee_cmd)
+        left, right = knee_cmd
         if left not in (0, 1) or right not in (0, 1):
             raise BalluError(f"knee commands must be 0 or 1, got {tuple(knee_cmd)}")
-        speed = self.params.servo_speed_rad_per_s
+        left, right = int(left), int(right)
+        if (left, right) == self._cmd:
+            return
+        speed, ctrl, t = self._servo_speed, self.data.ctrl, self.data.time
         for i, c in enumerate((left, right)):
-            self.data.ctrl[self._servo[i]] = speed if c else -speed
+            ctrl[self._servo[i]] = speed if c else -speed
             if c and not self._cmd[i]:
-                self._act_since[i] = self.time_s
+                self._act_since[i] = t
             elif not c:
                 self._act_since[i] = math.nan
         self._cmd = (left, right)
@@ -264,11 +296,9 @@ class BalluSim:
     def _update_drag(self) -> None:
         if self._drag is None:
             return
-        d = self.data
-        heading = d.xmat[self._balloon].reshape(3, 3)[:, 0]
-        mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_BODY, self._balloon, self._vel6, 0)
-        pitch, yaw = flow_angles(heading, self._vel6[3:])
-        d.ctrl[self._drag] = self.params.drag_coefficient_N_s_per_m * self._drag_scale(pitch, yaw)
+        sd = self.data.sensordata
+        pitch, yaw = flow_angles(sd[self._s_heading], sd[self._s_balloon_vel])
+        self.data.ctrl[self._drag] = self.params.drag_coefficient_N_s_per_m * self._drag_scale(pitch, yaw)
 
     def _drag_scale(self, pitch_rad: float, yaw_rad: float) -> float:
         """The table's bilinear factor (same as ``DragTable.scale_at``), for one scalar pair without numpy."""
@@ -289,16 +319,13 @@ class BalluSim:
 
     # ------------------------------------------------------------------ state read-out
     def foot_normal_forces_N(self) -> tuple[float, float]:
-        """Normal force of the floor on each foot (left, right), summed over its contacts."""
-        d = self.data
-        if d.ncon == 0:
-            return 0.0, 0.0
-        geoms = d.contact.geom  # (ncon, 2)
-        rows = d.contact.efc_address
-        normal = np.where(rows >= 0, d.efc_force[np.maximum(rows, 0)], 0.0)  # elliptic cones: row 0 = normal
-        left = float(normal[(geoms[:, 0] == self._feet[0]) | (geoms[:, 1] == self._feet[0])].sum())
-        right = float(normal[(geoms[:, 0] == self._feet[1]) | (geoms[:, 1] == self._feet[1])].sum())
-        return left, right
+        """Normal force of the floor on each foot (left, right): MuJoCo touch sensors at the feet.
+
+        Like every sensor, it is evaluated inside ``mj_step`` before integration, i.e. for the state at the
+        start of the last physics step (at most one physics step old).
+        """
+        sd = self.data.sensordata
+        return float(sd[self._s_touch[0]]), float(sd[self._s_touch[1]])
 
     def _contact_phase(self) -> str:
         left, right = self._foot_forces
@@ -343,55 +370,38 @@ class BalluSim:
         return dict(zip(OBSERVATION_FIELDS, self.observation_vector().tolist(), strict=True))
 
     def observation_vector(self) -> np.ndarray:
-        """The Table 4.1 observation as a float64 vector, fields in ``OBSERVATION_FIELDS`` order."""
-        m, d, p = self.model, self.data, self.params
+        """The Table 4.1 observation as a float64 vector, fields in ``OBSERVATION_FIELDS`` order.
+
+        Read from one ``sensordata`` snapshot (the state at the start of the last physics step, at most one
+        physics step old), plus the simulator's own phase and actuation timers.
+        """
+        sd = self.data.sensordata
         o = np.zeros(len(OBSERVATION_FIELDS))
+        o[self._obs_dst] = sd[self._obs_src]
         fi = FIELD_INDEX
         t = self.time_s
         o[fi["t_phase"]] = t - self._phase_since
         o[fi["phase_ds"]] = 1.0 if self._phase == PHASE_DS else 0.0
-        for k, name in enumerate(("t_act_L", "t_act_R")):
-            o[fi[name]] = 0.0 if math.isnan(self._act_since[k]) else t - self._act_since[k]
-        pc = d.xpos[self._pelvis]
-        rot = d.xmat[self._pelvis].reshape(3, 3)
-        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self._pelvis, self._vel6, 0)
-        o[fi["p_c_x"]], o[fi["p_c_y"]], o[fi["p_c_z"]] = pc
-        o[fi["v_c_x"]], o[fi["v_c_y"]], o[fi["v_c_z"]] = self._vel6[3:]
-        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self._balloon, self._vel6, 0)
-        o[fi["p_b_x"]] = d.xpos[self._balloon][0]
-        o[fi["v_b_x"]] = self._vel6[3]
-        roll, pitch, yaw = _zyx_euler(rot)
+        for k, name in ((0, "t_act_L"), (1, "t_act_R")):
+            since = self._act_since[k]
+            o[fi[name]] = 0.0 if since != since else t - since  # NaN = relaxed
+        w, x, y, z = sd[self._s_pelvis_quat]
+        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+        yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
         o[fi["alpha_p"]], o[fi["beta_p"]], o[fi["gamma_p"]] = roll, pitch, yaw
-        heading = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-        tips = [d.geom_xpos[g] - np.array([0.0, 0.0, p.foot_radius_m]) for g in self._feet]
-        along = [float(tip @ heading) for tip in tips]
-        front = 0 if along[0] >= along[1] else 1
-        o[fi["s"]] = abs(along[0] - along[1])
-        o[fi["p_FF_x"]], o[fi["p_FF_z"]] = tips[front][0], tips[front][2]
-        o[fi["p_HF_x"]], o[fi["p_HF_z"]] = tips[1 - front][0], tips[1 - front][2]
-        if self._neck is not None:
-            o[fi["q_n"]], o[fi["w_n"]] = d.qpos[self._neck[0]], d.qvel[self._neck[1]]
-        for side, k in (("L", 0), ("R", 1)):
-            for joint, q, w in (
-                (self._hip[k], "q_h_", "w_h_"),
-                (self._knee[k], "q_k_", "w_k_"),
-                (self._motor[k], "q_m_", "w_m_"),
-            ):
-                o[fi[q + side]] = d.qpos[joint[0]]
-                o[fi[w + side]] = d.qvel[joint[1]]
+        tip_l, tip_r = sd[self._s_tip[0]], sd[self._s_tip[1]]
+        c, s_ = math.cos(yaw), math.sin(yaw)
+        along_l, along_r = tip_l[0] * c + tip_l[1] * s_, tip_r[0] * c + tip_r[1] * s_
+        front, hind = (tip_l, tip_r) if along_l >= along_r else (tip_r, tip_l)
+        o[fi["s"]] = abs(along_l - along_r)
+        o[fi["p_FF_x"]], o[fi["p_FF_z"]] = front[0], front[2]
+        o[fi["p_HF_x"]], o[fi["p_HF_z"]] = hind[0], hind[2]
         left_n, right_n = self._foot_forces
-        o[fi["contact_L"]] = float(left_n > CONTACT_FORCE_THRESHOLD_N)
-        o[fi["contact_R"]] = float(right_n > CONTACT_FORCE_THRESHOLD_N)
+        o[fi["contact_L"]] = 1.0 if left_n > CONTACT_FORCE_THRESHOLD_N else 0.0
+        o[fi["contact_R"]] = 1.0 if right_n > CONTACT_FORCE_THRESHOLD_N else 0.0
         o[fi["cmd_L"]], o[fi["cmd_R"]] = self._cmd
         return o
-
-
-def _zyx_euler(rot: np.ndarray) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) with R = Rz(yaw) · Ry(pitch) · Rx(roll)."""
-    pitch = math.asin(max(-1.0, min(1.0, -float(rot[2, 0]))))
-    roll = math.atan2(float(rot[2, 1]), float(rot[2, 2]))
-    yaw = math.atan2(float(rot[1, 0]), float(rot[0, 0]))
-    return roll, pitch, yaw
 
 
 def _resolve_params(robot: Any, overrides: dict[str, Any] | None) -> SimParameters:
