@@ -34,9 +34,9 @@ def render_frames(
     data = mujoco.MjData(model)
     renderer = mujoco.Renderer(model, height=height, width=width)
     camera = mujoco.MjvCamera()
-    camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-    camera.trackbodyid = model.body("pelvis").id
-    camera.distance, camera.elevation, camera.azimuth = 3.2, -12.0, 90.0
+    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+    camera.distance, camera.elevation, camera.azimuth = 2.4, -8.0, 90.0
+    pelvis = model.body("pelvis").id
     frame_times = np.arange(times_s[0], times_s[-1] + 1e-9, 1.0 / fps)
     indices = np.searchsorted(times_s, frame_times).clip(0, len(times_s) - 1)
     iterator = indices
@@ -49,6 +49,8 @@ def render_frames(
             data.qpos[:] = qpos[i]
             mujoco.mj_kinematics(model, data)
             mujoco.mj_camlight(model, data)
+            # Side view following the pelvis, looking at mid-height between floor and balloon.
+            camera.lookat[:] = (data.xpos[pelvis][0], data.xpos[pelvis][1], 0.6)
             renderer.update_scene(data, camera)
             yield renderer.render().copy()
     finally:
