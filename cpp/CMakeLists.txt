@@ -8,6 +8,11 @@ if(BALLU_SANITIZE)
   list(JOIN BALLU_SANITIZE "," _san)
   target_compile_options(ballu_warnings INTERFACE -fsanitize=${_san} -fno-omit-frame-pointer -fno-sanitize-recover=all)
   target_link_options(ballu_warnings INTERFACE -fsanitize=${_san})
+  if("thread" IN_LIST BALLU_SANITIZE)
+    # TSan does not model atomic_thread_fence (GCC warns). The seqlock's fences order only relaxed *atomic*
+    # accesses (atomic_copy.hpp), which can never be reported as races, so the warning is moot here.
+    target_compile_options(ballu_warnings INTERFACE -Wno-tsan)
+  endif()
 endif()
 
 # The shared-memory bus: headers in include/ballu/bus (hot paths inline), the rest in src/bus.
@@ -31,12 +36,17 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/bench_bus.cpp)
   set(BALLU_HAVE_BENCH ON)
 endif()
 
+# Writer / reader processes for the multi-process tests (tests/bus), installed next to the module.
+add_executable(ballu_bus_stress tools/bus_stress.cpp)
+target_link_libraries(ballu_bus_stress PRIVATE ballu_bus)
+
 if(BALLU_BUILD_PYTHON)
   find_package(Python REQUIRED COMPONENTS Interpreter Development.Module)
   find_package(pybind11 CONFIG REQUIRED)
   pybind11_add_module(_core bindings/module.cpp bindings/bus_bindings.cpp)
   target_link_libraries(_core PRIVATE ballu_bus ballu_warnings)
   install(TARGETS _core LIBRARY DESTINATION ballu_rt)
+  install(TARGETS ballu_bus_stress RUNTIME DESTINATION ballu_rt/bin)
   if(BALLU_HAVE_BENCH)
     install(TARGETS ballu_bench_bus RUNTIME DESTINATION ballu_rt/bin)
   endif()

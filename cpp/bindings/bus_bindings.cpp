@@ -140,6 +140,7 @@ py::dict info_dict(const ChannelInfo& c) {
   d["writer_alive"] = c.writer_alive;
   d["lost_total"] = c.lost_total;
   d["takeovers"] = c.takeovers;
+  d["writing"] = c.writing;
   return d;
 }
 

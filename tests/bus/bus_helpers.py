@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from ballu_rt.bus import ChannelTable
+
+CHANNELS_YAML = Path(__file__).resolve().parents[2] / "config" / "channels.yaml"
 
 
 def payload_table(words: int = 8, capacity: int = 64) -> ChannelTable:

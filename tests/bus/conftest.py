@@ -6,14 +6,11 @@ import contextlib
 import os
 import uuid
 from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
+from bus_helpers import CHANNELS_YAML
 
 from ballu_rt.bus import Bus, ChannelTable, SegmentNotFound
-
-ROOT = Path(__file__).resolve().parents[2]
-CHANNELS_YAML = ROOT / "config" / "channels.yaml"
 
 
 @pytest.fixture

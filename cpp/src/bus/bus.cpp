@@ -140,11 +140,16 @@ std::vector<ChannelInfo> Bus::info() const {
     const ChannelLayout& ch = table().channels()[i];
     const ChannelControl* c = segment_->control(i);
     const ClaimHolder holder = claim_holder(c->claim);
-    out.push_back(ChannelInfo{ch.spec.name, ch.spec.kind, ch.spec.capacity, ch.record_size,
-                              c->head.load(std::memory_order_acquire),
+    const uint64_t head = c->head.load(std::memory_order_acquire);
+    // The next record's slot: record head + 1 goes to slot (head + 1) % slot_count (seqlock.hpp, ring.hpp).
+    const size_t next_slot = ch.spec.kind == Kind::kLatest ? (head + 1) % LatestSlot::kSlots
+                                                           : head % ch.spec.capacity;
+    const uint64_t stamp = slot_header(segment_->slots(i) + next_slot * ch.slot_size)->stamp.load(
+        std::memory_order_acquire);
+    out.push_back(ChannelInfo{ch.spec.name, ch.spec.kind, ch.spec.capacity, ch.record_size, head,
                               c->last_write_ns.load(std::memory_order_relaxed), holder.pid, holder.alive,
                               c->lost_total.load(std::memory_order_relaxed),
-                              c->takeovers.load(std::memory_order_relaxed)});
+                              c->takeovers.load(std::memory_order_relaxed), stamp == writing_stamp(head + 1)});
   }
   return out;
 }

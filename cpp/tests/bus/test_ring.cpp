@@ -53,7 +53,7 @@ TEST(concurrent_readers_account_for_every_record) {
   std::atomic<bool> done{false};
   std::atomic<int> started{0};
   struct Result {
-    uint64_t delivered = 0, lost = 0, torn = 0, disorder = 0, first = 0;
+    uint64_t delivered = 0, lost = 0, torn = 0, disorder = 0, miscounted = 0;
   };
   std::vector<Result> results(3);
   std::vector<std::thread> threads;
@@ -65,20 +65,23 @@ TEST(concurrent_readers_account_for_every_record) {
       std::vector<uint64_t> seqs(64);
       std::vector<uint64_t> rec(16);
       Result& res = results[t];
-      uint64_t expect = 1;
       for (;;) {
         const bool finished = done.load(std::memory_order_acquire);
         uint64_t lost = 0;
+        uint64_t prev = r.next_seq() - 1;
         const size_t k = r.read(out.data(), seqs.data(), nullptr, 64, &lost);
         res.lost += lost;
-        expect += lost;
+        uint64_t gaps = 0;  // losses can sit anywhere in the batch: they must add up to `lost`
         for (size_t i = 0; i < k; ++i) {
           std::copy(out.begin() + static_cast<long>(16 * i), out.begin() + static_cast<long>(16 * (i + 1)), rec.begin());
           if (!verify(rec) || rec[0] != seqs[i]) ++res.torn;
-          if (seqs[i] != expect) ++res.disorder;
-          expect = seqs[i] + 1;
+          if (seqs[i] <= prev) ++res.disorder;
+          else gaps += seqs[i] - prev - 1;
+          prev = seqs[i];
           ++res.delivered;
         }
+        gaps += r.next_seq() - 1 - prev;
+        if (gaps != lost) ++res.miscounted;
         if (t == 2 && k > 0) std::this_thread::yield();  // a slow reader: gets lapped
         if (finished && k == 0 && r.available() == 0) break;
       }
@@ -98,6 +101,7 @@ TEST(concurrent_readers_account_for_every_record) {
   for (const Result& res : results) {
     CHECK_EQ(res.torn, 0u);
     CHECK_EQ(res.disorder, 0u);
+    CHECK_EQ(res.miscounted, 0u);
     CHECK_EQ(res.delivered + res.lost, kRecords);  // exact: every record delivered or counted lost
   }
   Bus::remove(ns);

@@ -112,6 +112,7 @@ struct ChannelInfo {
   bool writer_alive;
   uint64_t lost_total;
   uint64_t takeovers;
+  bool writing;  // a slot is stamped "being written": a write in progress, or the writer died mid-write
 };
 
 class Bus {

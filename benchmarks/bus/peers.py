@@ -1,0 +1,344 @@
+"""Transports measured side by side, behind one small interface.
+
+A transport connects two processes with two channels: ``ping`` (the pinger sends, messages of ``size`` bytes)
+and ``pong`` (the ponger sends 8-byte acknowledgements). Every message starts with two int64: the iteration
+``i`` and ``t0_ns`` (time.monotonic_ns() just before the send call), so latency is measured the same way for
+every peer: the receiver's time.monotonic_ns() right after the receive call returned, minus t0_ns.
+``recv(block, timeout_s)`` returns ``(i, t0_ns)`` or None.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import struct
+import time
+from typing import Any
+
+import numpy as np
+
+HEADER = struct.Struct("<qq")
+
+
+class Transport:
+    name = "?"
+    modes: tuple[str, ...] = ("poll", "block")
+
+    def __init__(self, role: str, size: int, key: str) -> None:
+        self.role, self.size, self.key = role, size, key
+
+    def wait_connected(self) -> None:
+        """Block until the other side is there (transports with discovery)."""
+
+    def send(self, i: int, t0_ns: int) -> None:
+        raise NotImplementedError
+
+    def recv(self, block: bool, timeout_s: float) -> tuple[int, int] | None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+    @classmethod
+    def setup(cls, key: str, size: int) -> Any:
+        """Run once in the parent before the two processes start (e.g. create a segment); returns a token."""
+
+    @classmethod
+    def teardown(cls, key: str, token: Any) -> None:
+        pass
+
+
+class BalluBus(Transport):
+    """ballu-rt through its Python binding: two latest channels."""
+
+    name = "ballu-rt Python"
+
+    @classmethod
+    def setup(cls, key: str, size: int) -> Any:
+        from ballu_rt.bus import Bus, ChannelTable
+
+        table = ChannelTable.from_dict({"channels": {
+            "ping": {"kind": "latest",
+                     "fields": {"i": "int64", "t0_ns": "int64", "pad": f"uint8[{size - 16}]"}},
+            "pong": {"kind": "latest", "fields": {"i": "int64", "t0_ns": "int64"}},
+        }})
+        return Bus.create(key, table)
+
+    @classmethod
+    def teardown(cls, key: str, token: Any) -> None:
+        from ballu_rt.bus import Bus
+
+        Bus.remove(key)
+
+    def __init__(self, role: str, size: int, key: str) -> None:
+        super().__init__(role, size, key)
+        from ballu_rt.bus import Bus
+
+        bus = Bus.attach(key)
+        out, inp = ("ping", "pong") if role == "ping" else ("pong", "ping")
+        self.writer = bus.writer(out)
+        self.reader = bus.reader(inp)
+        self.rec = self.writer.new_record()
+
+    def send(self, i: int, t0_ns: int) -> None:
+        rec = self.rec
+        rec["i"] = i
+        rec["t0_ns"] = t0_ns
+        self.writer.write(rec)
+
+    def recv(self, block: bool, timeout_s: float) -> tuple[int, int] | None:
+        r = self.reader
+        if block:
+            s = r.wait(timeout_s)
+        else:
+            s = r.read_new()
+            deadline = None
+            while s is None:
+                s = r.read_new()
+                if s is None:
+                    deadline = deadline or time.monotonic() + timeout_s
+                    if time.monotonic() > deadline:
+                        return None
+        if s is None:
+            return None
+        rec = s.record
+        return int(rec["i"]), int(rec["t0_ns"])
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+class SharedMemoryPoll(Transport):
+    """multiprocessing.shared_memory with a sequence word, polled: the simplest possible baseline (no
+    torn-read protection, no blocking)."""
+
+    name = "multiprocessing.shared_memory (poll)"
+    modes = ("poll",)
+
+    @classmethod
+    def setup(cls, key: str, size: int) -> Any:
+        from multiprocessing import shared_memory
+
+        return [shared_memory.SharedMemory(name=f"{key}-{ch}", create=True, size=max(size, 16) + 8)
+                for ch in ("ping", "pong")]
+
+    @classmethod
+    def teardown(cls, key: str, token: Any) -> None:
+        for shm in token:
+            shm.close()
+            shm.unlink()
+
+    def __init__(self, role: str, size: int, key: str) -> None:
+        super().__init__(role, size, key)
+        from multiprocessing import resource_tracker, shared_memory
+
+        out, inp = ("ping", "pong") if role == "ping" else ("pong", "ping")
+        self.out = shared_memory.SharedMemory(name=f"{key}-{out}")
+        self.inp = shared_memory.SharedMemory(name=f"{key}-{inp}")
+        for shm in (self.out, self.inp):  # the parent owns them; keep the tracker from unlinking them
+            resource_tracker.unregister(shm._name, "shared_memory")  # type: ignore[attr-defined]
+        self.out_seq = np.ndarray((1,), np.int64, self.out.buf, 0)
+        self.out_msg = np.ndarray((2,), np.int64, self.out.buf, 8)
+        self.in_seq = np.ndarray((1,), np.int64, self.inp.buf, 0)
+        self.in_msg = np.ndarray((2,), np.int64, self.inp.buf, 8)
+        self.seen = 0
+        self.sent = 0
+
+    def send(self, i: int, t0_ns: int) -> None:
+        self.out_msg[0] = i
+        self.out_msg[1] = t0_ns
+        self.sent += 1
+        self.out_seq[0] = self.sent
+
+    def recv(self, block: bool, timeout_s: float) -> tuple[int, int] | None:
+        deadline = time.monotonic() + timeout_s
+        seq = self.in_seq
+        while seq[0] == self.seen:
+            if time.monotonic() > deadline:
+                return None
+        self.seen = int(seq[0])
+        return int(self.in_msg[0]), int(self.in_msg[1])
+
+    def close(self) -> None:
+        del self.out_seq, self.out_msg, self.in_seq, self.in_msg
+        self.out.close()
+        self.inp.close()
+
+
+class ZeroMQ(Transport):
+    """pyzmq PAIR sockets over ipc://."""
+
+    name = "ZeroMQ ipc (pyzmq)"
+
+    def __init__(self, role: str, size: int, key: str) -> None:
+        super().__init__(role, size, key)
+        import zmq
+
+        self.zmq = zmq
+        self.ctx = zmq.Context()
+        self.sock = self.ctx.socket(zmq.PAIR)
+        addr = f"ipc:///tmp/{key}.zmq"
+        if role == "ping":
+            self.sock.bind(addr)
+        else:
+            self.sock.connect(addr)
+        self.buf = bytearray(size if role == "ping" else 16)
+        self.poller = zmq.Poller()
+        self.poller.register(self.sock, zmq.POLLIN)
+
+    def wait_connected(self) -> None:
+        # PAIR has no discovery: a handshake message each way.
+        if self.role == "pong":
+            self.sock.send(b"hello")
+            self.sock.recv()
+        else:
+            self.sock.recv()
+            self.sock.send(b"hello")
+
+    def send(self, i: int, t0_ns: int) -> None:
+        HEADER.pack_into(self.buf, 0, i, t0_ns)
+        self.sock.send(self.buf, copy=len(self.buf) < 1024)
+
+    def recv(self, block: bool, timeout_s: float) -> tuple[int, int] | None:
+        zmq = self.zmq
+        if block:
+            if not self.poller.poll(int(timeout_s * 1000)):
+                return None
+            msg = self.sock.recv(copy=True)
+        else:
+            deadline = time.monotonic() + timeout_s
+            while True:
+                try:
+                    msg = self.sock.recv(flags=zmq.NOBLOCK, copy=True)
+                    break
+                except zmq.Again:
+                    if time.monotonic() > deadline:
+                        return None
+        return HEADER.unpack_from(msg, 0)
+
+    def close(self) -> None:
+        self.sock.close(linger=0)
+        self.ctx.term()
+        if self.role == "ping":
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(f"/tmp/{self.key}.zmq")
+
+
+class Iceoryx2(Transport):
+    """iceoryx2 publish-subscribe (zero-copy shared memory); blocking waits on an event service."""
+
+    name = "iceoryx2 (Python)"
+
+    def __init__(self, role: str, size: int, key: str) -> None:
+        super().__init__(role, size, key)
+        import iceoryx2 as iox2
+
+        iox2.set_log_level(iox2.LogLevel.Error)
+        self.iox2 = iox2
+        pad = size - 16
+
+        class Ping(ctypes.Structure):
+            _fields_ = [("i", ctypes.c_int64), ("t0_ns", ctypes.c_int64), ("pad", ctypes.c_uint8 * pad)]
+
+        class Pong(ctypes.Structure):
+            _fields_ = [("i", ctypes.c_int64), ("t0_ns", ctypes.c_int64)]
+
+        self.node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
+        types = {"ping": Ping, "pong": Pong}
+        out, inp = ("ping", "pong") if role == "ping" else ("pong", "ping")
+
+        def service(ch: str) -> Any:
+            return (self.node.service_builder(iox2.ServiceName.new(f"{key}/{ch}"))
+                    .publish_subscribe(types[ch]).open_or_create())
+
+        def event(ch: str) -> Any:
+            name = iox2.ServiceName.new(f"{key}/{ch}/event")
+            return self.node.service_builder(name).event().open_or_create()
+
+        self.out_type = types[out]
+        self.publisher = service(out).publisher_builder().create()
+        self.subscriber = service(inp).subscriber_builder().create()
+        self.notifier = event(out).notifier_builder().create()
+        self.listener = event(inp).listener_builder().create()
+        self.timeout = iox2.Duration.from_millis
+
+    def wait_connected(self) -> None:
+        time.sleep(0.5)  # both sides' ports exist once both constructors ran; the parent starts them together
+
+    def send(self, i: int, t0_ns: int) -> None:
+        sample = self.publisher.loan_uninit()
+        msg = self.out_type()
+        msg.i = i
+        msg.t0_ns = t0_ns
+        sample = sample.write_payload(msg)
+        sample.send()
+        self.notifier.notify()
+
+    def recv(self, block: bool, timeout_s: float) -> tuple[int, int] | None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            sample = self.subscriber.receive()
+            if sample is not None:
+                p = sample.payload().contents
+                return int(p.i), int(p.t0_ns)
+            if time.monotonic() > deadline:
+                return None
+            if block:
+                self.listener.timed_wait(self.timeout(int(timeout_s * 1000)))
+
+    def close(self) -> None:
+        for port in ("publisher", "subscriber", "notifier", "listener"):
+            getattr(self, port).delete()
+        self.node.delete()
+
+
+class ECal(Transport):
+    """eCAL 6 publish-subscribe over its shared-memory layer; receives by callback (its own thread)."""
+
+    name = "eCAL (Python)"
+    modes = ("block",)
+
+    def __init__(self, role: str, size: int, key: str) -> None:
+        super().__init__(role, size, key)
+        import threading
+
+        import ecal.nanobind_core as ecal
+
+        self.ecal = ecal
+        ecal.initialize(f"{key}-{role}")
+        out, inp = ("ping", "pong") if role == "ping" else ("pong", "ping")
+        self.pub = ecal.Publisher(f"{key}_{out}")
+        self.sub = ecal.Subscriber(f"{key}_{inp}")
+        self.buf = bytearray(size if role == "ping" else 16)
+        self.event = threading.Event()
+        self.last: tuple[int, int] | None = None
+        self.sub.set_receive_callback(self._on_receive)
+
+    def _on_receive(self, _topic: Any, _type: Any, data: Any) -> None:
+        self.last = HEADER.unpack_from(data.buffer, 0)
+        self.event.set()
+
+    def wait_connected(self) -> None:
+        deadline = time.monotonic() + 10
+        while (self.pub.get_subscriber_count() == 0 or self.sub.get_publisher_count() == 0) \
+                and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.5)
+
+    def send(self, i: int, t0_ns: int) -> None:
+        HEADER.pack_into(self.buf, 0, i, t0_ns)
+        self.pub.send(bytes(self.buf))
+
+    def recv(self, block: bool, timeout_s: float) -> tuple[int, int] | None:
+        if not self.event.wait(timeout_s):
+            return None
+        self.event.clear()
+        return self.last
+
+    def close(self) -> None:
+        self.sub.remove_receive_callback()
+        self.ecal.finalize()
+
+
+PEERS: list[type[Transport]] = [BalluBus, Iceoryx2, ECal, ZeroMQ, SharedMemoryPoll]

@@ -1,0 +1,37 @@
+"""`ballu-rt bench`: run the performance measurements of benchmarks/ (results as JSON)."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+from ballu_rt.errors import BalluError
+
+BENCHMARKS = Path(__file__).resolve().parents[3] / "benchmarks"
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    bench = subparsers.add_parser("bench", help="run a benchmark (results as JSON)", description=__doc__)
+    sub = bench.add_subparsers(dest="bench_command", metavar="BENCHMARK", required=True)
+    p = sub.add_parser("bus", help="bus latency and throughput vs iceoryx2, eCAL, ZeroMQ, shared_memory",
+                       description="One-way latency (p50/p99/p99.9, 64 B and 4 KiB, polling and blocking) "
+                                   "and throughput between two processes, for ballu-rt C++ and Python and "
+                                   "its peers.")
+    p.add_argument("--json", required=True, type=Path, help="output file, e.g. benchmarks/results/bus.json")
+    p.add_argument("--quick", action="store_true", help="fewer samples: a smoke run")
+    p.add_argument("--peers", default=None, help="comma-separated subset of peers (substring of their names)")
+    p.set_defaults(func=_bus)
+
+
+def _bus(args: argparse.Namespace) -> int:
+    script = BENCHMARKS / "bus" / "run.py"
+    if not script.is_file():
+        raise BalluError(f"{script} not found: the benchmarks need a source checkout of ballu-rt")
+    cmd = [sys.executable, str(script), "--json", str(args.json)]
+    if args.quick:
+        cmd.append("--quick")
+    if args.peers:
+        cmd += ["--peers", args.peers]
+    return subprocess.call(cmd)

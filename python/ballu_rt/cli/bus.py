@@ -1,0 +1,323 @@
+"""`ballu-rt bus`: create, inspect, list, echo and measure the shared-memory bus of a robot namespace."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from ballu_rt.errors import BalluError
+
+DEFAULT_CHANNELS = Path(__file__).resolve().parents[3] / "config" / "channels.yaml"
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    bus = subparsers.add_parser("bus", help="the shared-memory bus: create, inspect, list, echo, hz",
+                                description=__doc__)
+    sub = bus.add_subparsers(dest="bus_command", metavar="ACTION", required=True)
+
+    def command(name: str, help_: str, func: Any, positional_ns: bool = True) -> argparse.ArgumentParser:
+        p = sub.add_parser(name, help=help_, description=help_)
+        if positional_ns:
+            p.add_argument("namespace", nargs="?", help="robot namespace (default: --bus, $BALLU_BUS)")
+        p.add_argument("-b", "--bus", dest="bus", metavar="NAMESPACE", default=os.environ.get("BALLU_BUS"),
+                       help="robot namespace: the bus is /dev/shm/ballu.NAMESPACE (default: $BALLU_BUS)")
+        p.set_defaults(func=func)
+        return p
+
+    p = command("create", "create the bus segment of a namespace from a channel table", _create)
+    p.add_argument("--channels", type=Path, default=Path(os.environ.get("BALLU_CHANNELS", DEFAULT_CHANNELS)),
+                   help="channel table YAML (default: $BALLU_CHANNELS or %(default)s)")
+    p.add_argument("--replace-stale", action="store_true",
+                   help="replace an existing segment whose creator is dead")
+    p.add_argument("--mode", type=lambda s: int(s, 8), default=0o660,
+                   help="permissions, octal (default 0660)")
+
+    p = command("inspect", "show a segment's header and channel table with record layouts", _inspect)
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--c-struct", action="store_true", help="print the records as C structs")
+
+    command("remove", "remove (unlink) the bus segment of a namespace", _remove)
+
+    p = command("list", "channels with kind, sequence, age of last write, writer and losses", _list)
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+
+    for name, func, help_ in (("echo", _echo, "print the records of a channel as they are written"),
+                              ("hz", _hz, "measure the publish rate of a channel")):
+        p = command(name, help_, func, positional_ns=False)
+        p.add_argument("channel", help="channel name")
+        p.add_argument("--count", type=int, default=None, help="stop after N records")
+        p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+        if name == "echo":
+            p.add_argument("--start", choices=("now", "oldest"), default="now",
+                           help="streams: from new records (default) or the oldest still in the ring")
+            p.add_argument("--fields", default=None, help="comma-separated fields to print (default: all)")
+            p.add_argument("--no-wait", action="store_true",
+                           help="print what is there (latest record / ring contents) and exit")
+        else:
+            p.add_argument("--window", type=int, default=1000, help="records in the rate window")
+            p.add_argument("--every", type=float, default=1.0, metavar="S", help="print every S seconds")
+
+
+def _namespace(args: argparse.Namespace) -> str:
+    ns = getattr(args, "namespace", None) or args.bus
+    if not ns:
+        raise BalluError("give a namespace (e.g. `ballu-rt bus list sim`, --bus sim or BALLU_BUS=sim)")
+    return ns
+
+
+def _create(args: argparse.Namespace) -> int:
+    from ballu_rt.bus import Bus, ChannelTable
+
+    ns = _namespace(args)
+    table = ChannelTable.load(args.channels)
+    bus = Bus.create(ns, table, replace_stale=args.replace_stale, mode=args.mode)
+    h = bus.header()
+    print(f"created {h['path']}: {len(table)} channels, {h['size']} bytes, schema {h['schema_hash']:016x}")
+    return 0
+
+
+def _remove(args: argparse.Namespace) -> int:
+    from ballu_rt.bus import Bus
+
+    ns = _namespace(args)
+    Bus.remove(ns)
+    print(f"removed {Bus.path(ns)}")
+    return 0
+
+
+def _alive(pid: int, alive: bool) -> str:
+    return "-" if pid == 0 else f"{pid} ({'alive' if alive else 'dead'})"
+
+
+def _age(last_write_ns: int, now_ns: int) -> str:
+    if last_write_ns == 0:
+        return "never"
+    age = (now_ns - last_write_ns) / 1e9
+    if age < 1e-3:
+        return f"{age * 1e6:.0f} us"
+    if age < 1:
+        return f"{age * 1e3:.1f} ms"
+    if age < 120:
+        return f"{age:.1f} s"
+    return f"{age / 60:.0f} min"
+
+
+def _segment_line(bus: Any) -> str:
+    h = bus.header()
+    creator = _alive(h["creator_pid"], h["creator_alive"])
+    stale = "" if h["creator_alive"] else "  [stale: creator exited; `create --replace-stale` may replace it]"
+    return (f"bus {h['namespace']}: {h['path']}, {h['size']} bytes, {h['channel_count']} channels, "
+            f"schema {h['schema_hash']:016x}, creator {creator}{stale}")
+
+
+def _attach_or_explain(ns: str) -> Any:
+    from ballu_rt.bus import Bus, CorruptSegment
+
+    try:
+        return Bus.attach(ns)
+    except CorruptSegment:
+        p = Bus.probe(ns)
+        print(f"{Bus.path(ns)}: {p['size']} bytes, owner uid {p['owner_uid']}, mode {p['mode']:04o}, "
+              f"complete {p['complete']}, creator {_alive(p['creator_pid'], p['creator_alive'])}",
+              file=sys.stderr)
+        raise
+
+
+def _list(args: argparse.Namespace) -> int:
+    from ballu_rt._core.bus import monotonic_ns
+
+    bus = _attach_or_explain(_namespace(args))
+    info = bus.info()
+    if args.json:
+        print(json.dumps({"header": bus.header(), "channels": info}, indent=2))
+        return 0
+    now = monotonic_ns()
+    rows = [("CHANNEL", "KIND", "CAPACITY", "SEQ", "LAST WRITE", "WRITER", "LOST", "")]
+    for c in info:
+        note = ""
+        if c["writing"] and c["writer_pid"] and not c["writer_alive"]:
+            note = "writer died mid-write (readers keep the last whole record)"
+        elif c["takeovers"]:
+            note = f"{c['takeovers']} takeover(s)"
+        stream = c["kind"] == "stream"
+        rows.append((c["name"], c["kind"], str(c["capacity"]) if stream else "-", str(c["seq"]),
+                     _age(c["last_write_ns"], now), _alive(c["writer_pid"], c["writer_alive"]),
+                     str(c["lost_total"]) if c["kind"] == "stream" else "-", note))
+    print(_segment_line(bus))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    for r in rows:
+        print("  ".join(cell.ljust(w) for cell, w in zip(r, widths, strict=True)).rstrip())
+    return 0
+
+
+def _c_type(dtype: str) -> str:
+    return {"bool": "bool", "float32": "float", "float64": "double"}.get(dtype, f"{dtype}_t")
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    bus = _attach_or_explain(_namespace(args))
+    table = bus.table
+    if args.json:
+        channels = [{"name": ch.name, "kind": ch.kind, "capacity": ch.capacity, "record_size": ch.record_size,
+                     "fields": [{"name": f.name, "dtype": f.dtype, "shape": list(f.shape), "offset": f.offset,
+                                 "size": f.size} for f in ch.fields]}
+                    for ch in (table.channel(n) for n in table.channels())]
+        print(json.dumps({"header": bus.header(), "channels": channels}, indent=2))
+        return 0
+    print(_segment_line(bus))
+    for name in table.channels():
+        ch = table.channel(name)
+        cap = f", capacity {ch.capacity}" if ch.kind == "stream" else ""
+        if args.c_struct:
+            print(f"\n// {ch.kind}{cap}\nstruct {name} {{  // {ch.record_size} bytes")
+            for f in ch.fields:
+                dims = "".join(f"[{d}]" for d in f.shape)
+                print(f"  {_c_type(f.dtype)} {f.name}{dims};  // offset {f.offset}")
+            print("};")
+            continue
+        print(f"\n{name}: {ch.kind}{cap}, record {ch.record_size} bytes")
+        for f in ch.fields:
+            print(f"  {f.offset:6d}  {f.type_text:<16} {f.name}")
+    return 0
+
+
+def _format_value(value: Any) -> str:
+    import numpy as np
+
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind == "f":
+            return np.array2string(value, precision=6, separator=", ", max_line_width=10**6)
+        return np.array2string(value, separator=", ", max_line_width=10**6, threshold=32)
+    if isinstance(value, np.floating):
+        return f"{float(value):.6g}"
+    return str(value.item() if hasattr(value, "item") else value)
+
+
+class _Stop:
+    """--count / --duration bookkeeping, shared by echo and hz."""
+
+    def __init__(self, count: int | None, duration: float | None) -> None:
+        self.count, self.seen = count, 0
+        self.deadline = time.monotonic() + duration if duration is not None else None
+
+    def timeout(self, cap: float = 0.25) -> float:
+        if self.deadline is None:
+            return cap
+        return max(0.0, min(cap, self.deadline - time.monotonic()))
+
+    def done(self) -> bool:
+        if self.count is not None and self.seen >= self.count:
+            return True
+        return self.deadline is not None and time.monotonic() >= self.deadline
+
+
+def _echo(args: argparse.Namespace) -> int:
+    bus = _attach_or_explain(_namespace(args))
+    reader = bus.reader(args.channel, start=args.start) if bus.table.channel(args.channel).kind == "stream" \
+        else bus.reader(args.channel)
+    names = list(bus.dtype(args.channel).names)
+    if args.fields:
+        wanted = [f.strip() for f in args.fields.split(",") if f.strip()]
+        unknown = [f for f in wanted if f not in names]
+        if unknown:
+            raise BalluError(f"channel {args.channel!r} has no field {unknown[0]!r} "
+                             f"(fields: {', '.join(names)})")
+        names = wanted
+    stop = _Stop(args.count, args.duration)
+
+    def show(record: Any, seq: int, t_ns: int) -> None:
+        fields = ", ".join(f"{n}={_format_value(record[n])}" for n in names)
+        print(f"[{args.channel} #{seq} t={t_ns / 1e9:.6f}] {fields}", flush=True)
+        stop.seen += 1
+
+    try:
+        if reader.kind == "latest":
+            if args.no_wait:
+                s = reader.read()
+                if s is not None:
+                    show(s.record, s.seq, s.t_ns)
+                return 0
+            s = reader.read()  # the current record first, as `ros2 topic echo` does for latched topics
+            if s is not None:
+                show(s.record, s.seq, s.t_ns)
+            while not stop.done():
+                s = reader.wait(timeout_s=stop.timeout())
+                if s is not None:
+                    show(s.record, s.seq, s.t_ns)
+        else:
+            while not stop.done():
+                b = reader.read_new() if args.no_wait else reader.wait(timeout_s=stop.timeout())
+                if b is None:
+                    continue
+                if b.lost:
+                    print(f"[{args.channel}] ... {b.lost} records lost (overwritten before they were read)",
+                          flush=True)
+                for rec, seq, t in zip(b.records, b.seqs, b.t_ns, strict=True):
+                    if stop.done():
+                        break
+                    show(rec, int(seq), int(t))
+                if args.no_wait:
+                    break
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
+def _hz(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    bus = _attach_or_explain(_namespace(args))
+    reader = bus.reader(args.channel)
+    stop = _Stop(args.count, args.duration)
+    seqs: list[int] = []
+    stamps: list[int] = []
+    next_print = time.monotonic() + args.every
+    printed = False
+
+    def report() -> None:
+        nonlocal printed
+        if len(stamps) < 2:
+            print(f"{args.channel}: no new records", flush=True)
+            return
+        t = np.asarray(stamps[-args.window:], dtype=np.int64)
+        s = np.asarray(seqs[-args.window:], dtype=np.int64)
+        span = (t[-1] - t[0]) / 1e9
+        rate = (s[-1] - s[0]) / span if span > 0 else math.inf
+        dt = np.diff(t) / 1e9 / np.maximum(np.diff(s), 1)
+        missed = int((np.diff(s) - 1).sum())
+        print(f"{args.channel}: average rate {rate:.3f} Hz\n"
+              f"\tmin: {dt.min():.6f}s max: {dt.max():.6f}s std dev: {dt.std():.6f}s window: {len(t)}"
+              + (f"  (skipped {missed} records: latest reader slower than the writer)" if missed else ""),
+              flush=True)
+        printed = True
+
+    try:
+        while not stop.done():
+            if reader.kind == "latest":
+                s = reader.wait(timeout_s=stop.timeout())
+                if s is not None:
+                    seqs.append(s.seq)
+                    stamps.append(s.t_ns)
+                    stop.seen += 1
+            else:
+                b = reader.wait(timeout_s=stop.timeout())
+                if b is not None:
+                    seqs.extend(int(x) for x in b.seqs)
+                    stamps.extend(int(x) for x in b.t_ns)
+                    stop.seen += len(b)
+            if len(seqs) > 4 * args.window:
+                del seqs[:-args.window], stamps[:-args.window]
+            if time.monotonic() >= next_print:
+                report()
+                next_print += args.every
+    except KeyboardInterrupt:
+        pass
+    if not printed or stop.done():
+        report()
+    return 0
