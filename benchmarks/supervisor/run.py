@@ -139,7 +139,8 @@ def bench_restart(tmp: Path, kills: int, backoff_s: float) -> dict[str, Any]:
           victim:
             command: ["{{python}}", "{script}"]
             heartbeat: true
-            restart: {{policy: always, backoff_s: {backoff_s}, max_restarts: 1000, window_s: 60}}
+            restart: {{policy: always, backoff_s: {backoff_s}, max_restarts: 1000, window_s: 60,
+                       reset_after_s: 0.1}}  # every kill after a healthy run: the first backoff each time
     """))
     sup = Supervisor(config, f"benchrs{os.getpid()}", tmp / "rt", tmp / f"restart{backoff_s}", [])
     latencies = []
@@ -214,6 +215,7 @@ def main() -> int:
     parser.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "supervisor.json"))
     parser.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run)")
     args = parser.parse_args()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # run the finally blocks: stop what was started
     quick = args.quick
     fifo_ok = fifo_permitted()
     machine = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),

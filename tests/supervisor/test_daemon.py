@@ -175,3 +175,21 @@ def test_duration_stops_the_run(launch) -> None:
     up = launch("namespace: x\nprocesses:\n" + SLEEPER, ["--duration", "0.5"], wait=False)
     assert up.wait_exit() == 0
     assert "ran for 0.5 wall seconds" in up.output()
+
+
+def test_cpu_affinity_and_realtime_priority_are_applied_or_warned(launch) -> None:
+    up = launch("""\
+        namespace: x
+        processes:
+          pinned:
+            command: [sleep, "300"]
+            heartbeat: false
+            cpu_affinity: [0]
+            rt_priority: 10
+        """)
+    pid = up.wait_state("pinned", "running")["pid"]
+    assert os.sched_getaffinity(pid) == {0}
+    if os.sched_getscheduler(pid) == os.SCHED_FIFO:
+        assert os.sched_getparam(pid).sched_priority == 10
+    else:  # not permitted here: the child runs anyway, and the supervisor says why
+        assert "real-time priority SCHED_FIFO 10 not set" in up.output()
