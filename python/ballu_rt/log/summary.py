@@ -17,6 +17,8 @@ class ChannelSummary:
     last_s: float
     rate_hz: float
     missing: int        # records the bus numbered but the log does not have (logger fell behind, restarted)
+    data_first_s: float | None = None  # the records' own time field (sim_time_ns or t_ns), when they have one
+    data_last_s: float | None = None
 
 
 def summarize(log: Log) -> list[ChannelSummary]:
@@ -31,7 +33,9 @@ def summarize(log: Log) -> list[ChannelSummary]:
         rate = (len(c) - 1) / (last - first) if last > first else 0.0
         steps = np.diff(c.seq)
         missing = int(np.sum(steps[steps > 1] - 1))
-        out.append(ChannelSummary(name, len(c), first, last, rate, missing))
+        field = next((f for f in ("sim_time_ns", "t_ns") if f in c.records.dtype.names), None)
+        data = (c.records[field][0] * 1e-9, c.records[field][-1] * 1e-9) if field else (None, None)
+        out.append(ChannelSummary(name, len(c), first, last, rate, missing, *data))
     return out
 
 
@@ -42,10 +46,15 @@ def format_summary(log: Log) -> str:
         lines.append(f"{f.path}: {f.messages} messages, {state}")
     for k, v in sorted(log.metadata.items()):
         lines.append(f"  {k}: {v}")
-    rows = [("CHANNEL", "COUNT", "FIRST s", "LAST s", "RATE Hz", "MISSING")]
+    # Bus times are CLOCK_MONOTONIC (wall); on clock=sim the records' own times are simulated seconds.
+    sim = log.metadata.get("clock") == "sim"
+    rows = [("CHANNEL", "COUNT", "FIRST s", "LAST s", "RATE Hz", "MISSING", *(("SIM FIRST s", "SIM LAST s")
+                                                                           if sim else ()))]
     for s in summarize(log):
+        extra = () if not sim else ("-", "-") if s.data_first_s is None else (f"{s.data_first_s:.3f}",
+                                                                              f"{s.data_last_s:.3f}")
         rows.append((s.name, str(s.count), f"{s.first_s:.3f}", f"{s.last_s:.3f}", f"{s.rate_hz:.1f}",
-                     str(s.missing)))
+                     str(s.missing), *extra))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     for r in rows:
         lines.append("  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths,
