@@ -44,7 +44,7 @@ def bench_case(mode: str, drag: bool, sim_seconds: float, repeats: int) -> dict:
     steps = round(sim_seconds / sim.control_period_s)
     cmds = [gen(k * sim.control_period_s) for k in range(steps)]
     m, d = sim.model, sim.data
-    speed = sim.params.servo_speed_rad_per_s
+    speed = sim.robot.servos.speed_rad_per_s
     servo = (m.actuator("left_servo").id, m.actuator("right_servo").id)
 
     def raw() -> None:

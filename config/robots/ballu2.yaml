@@ -83,6 +83,8 @@ servos:                              # Dymond D47 (§2.2.7); the dissertation gi
   speed_rad_per_s: 10.5              # estimated: D47 class ≈ 0.10 s/60° at 4.8 V; notes: 10.5 rad/s walks, >20 fails
   stall_torque_nm: 0.078             # estimated: D47 class ≈ 0.8 kgf·cm at 4.8 V
   position_gain_nm_per_rad: 0.45     # estimated: a hobby servo saturates at stall torque for errors ≥ ≈ 10°
+  damping_ratio: 1.0                 # estimated: hobby servos publish no loop damping; critically damped on the
+                                     # armature (k_v = 2·ζ·sqrt(k_p·J)): the horn neither rings nor lags
   armature_kg_m2: 3.0e-4             # estimated: reflected rotor inertia (notes: kept tendon overshoot < 0.1 mm)
   arm_length_m: 0.016                # r_m, estimated: a public BALLU model's motor-arm tie point (16 mm)
   range_deg: [0.0, 180.0]            # θ_m of A.1 (θ_m = π − θ_4); 0 = arm points to the knee = tendon longest

@@ -123,7 +123,7 @@ class SimBridgeNode(Node):
         m = self.sim.model
         self._pelvis = m.body("pelvis").id
         self._feet = (m.geom("left_foot").id, m.geom("right_foot").id)
-        self._foot_radius_m = self.sim.params.foot_radius_m
+        self._foot_radius_m = robot.contact.foot_radius_m
         self._vel6 = np.zeros(6)
         self._acc6 = np.zeros(6)
         self.partners = [TickPartner(self.bus, n, a.partner_timeout_s)

@@ -236,6 +236,7 @@ class Servos:
     speed_rad_per_s: float
     stall_torque_nm: float
     position_gain_nm_per_rad: float
+    damping_ratio: float
     armature_kg_m2: float
     arm_length_m: float
     range_deg: tuple[float, float]
@@ -254,10 +255,15 @@ class Servos:
     def bent_command_rad(self) -> float:
         return deg_to_rad(self.bent_command_deg)
 
+    @property
+    def velocity_gain_nms_per_rad(self) -> float:
+        """k_v = 2·ζ·sqrt(k_p·J): the position loop's damping at ``damping_ratio`` on the rotor armature."""
+        return 2.0 * self.damping_ratio * math.sqrt(self.position_gain_nm_per_rad * self.armature_kg_m2)
+
     def check(self) -> Iterator[Problem]:
         yield from _positive(self, "speed_rad_per_s", "stall_torque_nm", "position_gain_nm_per_rad",
                              "arm_length_m")
-        yield from _non_negative(self, "armature_kg_m2")
+        yield from _non_negative(self, "armature_kg_m2", "damping_ratio")
         yield from _interval(self, "range_deg")
         for key in ("relaxed_command_deg", "bent_command_deg"):
             if not self.range_deg[0] <= getattr(self, key) <= self.range_deg[1]:
@@ -375,6 +381,16 @@ class Robot:
         """One leg: hip + femur + knee + tibia + foot (m_leg of (2.2))."""
         return (self.hips.mass_kg + self.femurs.mass_kg + self.knees.mass_kg + self.tibias.mass_kg
                 + self.feet.mass_kg)
+
+    @property
+    def leg_length_m(self) -> float:
+        """Straight leg, hip to foot tip: femur + tibia (A.2)."""
+        return self.femurs.length_m + self.tibias.length_m
+
+    @property
+    def standing_height_m(self) -> float:
+        """Pelvis height with both legs straight and vertical, the foot spheres touching the floor."""
+        return self.leg_length_m + self.contact.foot_radius_m
 
     @property
     def pelvis_mass_with_counterweight_kg(self) -> float:

@@ -32,55 +32,43 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+if TYPE_CHECKING:
+    from ballu_rt.robot import Robot
+
 
 @dataclass(frozen=True)
-class BalloonMass:
-    """Mass properties of the balloon body as simulated (shell + added mass) and the gravcomp that lifts
-    it."""
+class BalloonBody:
+    """The balloon body as simulated: shell + added mass, and the gravcomp that lifts it."""
 
-    shell_mass_kg: float  # the balloons' own material (Table 2.1: m_balloon × count)
-    added_mass_kg: float  # entrained air, C_A · ρ_air · V
-    volume_m3: float  # displaced air volume that produces the buoyancy
+    mass_kg: float  # shell (Table 2.1: m_balloon × count) + added mass of the entrained air
+    gravcomp: float  # MuJoCo gravcomp factor of the body
     radius_m: float  # radius of the volume-equivalent sphere (for drawing and the shell inertia)
-    gravcomp: float  # MuJoCo gravcomp factor of the balloon body
-
-    @property
-    def body_mass_kg(self) -> float:
-        return self.shell_mass_kg + self.added_mass_kg
-
-    @property
-    def shell_inertia_kg_m2(self) -> float:
-        """Moment of inertia of a thin spherical shell of the shell mass about its centre (2/3 m r²)."""
-        return 2.0 / 3.0 * self.shell_mass_kg * self.radius_m**2
+    shell_inertia_kg_m2: float  # thin spherical shell of the shell mass about its centre (2/3 m r²)
 
 
-def balloon_mass(
-    *,
-    buoyancy_N: float,
-    shell_mass_kg: float,
-    air_density_kg_per_m3: float,
-    added_mass_coefficient: float,
-    gravity_m_per_s2: float,
-) -> BalloonMass:
-    """Size the balloon body so that it lifts ``buoyancy_N`` (Table 2.1's F_B, the weight of the displaced
-    air).
+def balloon_body(robot: Robot) -> BalloonBody:
+    """Size the balloon body so that it lifts Table 2.1's F_B (the weight of the displaced air).
 
-    The displaced volume follows from the buoyancy, V = F_B / (ρ_air g); the added mass from the volume.
-    The body's weight is (shell + added) · g; gravcomp makes the upward force F_B + added · g, so the net
-    force
-    on the body is F_B − shell · g (Table 2.1's net buoyancy F_b) and the added mass is weightless.
+    Volume and added mass are the robot's (``Robot.balloon_volume_m3``, ``Robot.balloon_added_mass_kg``).
+    The body's weight is (shell + added)·g; gravcomp makes the upward force F_B + added·g, so the net force on
+    the body is F_B − shell·g (Table 2.1's net buoyancy F_b) and the added mass is weightless.
     """
-    if buoyancy_N <= 0:
-        raise ValueError(f"buoyancy must be positive, got {buoyancy_N} N")
-    volume = buoyancy_N / (air_density_kg_per_m3 * gravity_m_per_s2)
-    added = added_mass_coefficient * air_density_kg_per_m3 * volume
-    body = shell_mass_kg + added
-    gravcomp = (buoyancy_N + added * gravity_m_per_s2) / (body * gravity_m_per_s2)
-    radius = (3.0 * volume / (4.0 * math.pi)) ** (1.0 / 3.0)
-    return BalloonMass(shell_mass_kg, added, volume, radius, gravcomp)
+    buoyancy_n = robot.balloons.buoyancy_n
+    if buoyancy_n <= 0:
+        raise ValueError(f"buoyancy must be positive, got {buoyancy_n} N")
+    g = robot.gravity_m_per_s2
+    shell, added = robot.balloons.mass_kg, robot.balloon_added_mass_kg
+    radius = robot.balloon_equivalent_diameter_m / 2.0
+    return BalloonBody(
+        mass_kg=shell + added,
+        gravcomp=(buoyancy_n + added * g) / ((shell + added) * g),
+        radius_m=radius,
+        shell_inertia_kg_m2=2.0 / 3.0 * shell * radius**2,
+    )
 
 
 def flow_angles(heading_axis_world: np.ndarray, velocity_world: np.ndarray) -> tuple[float, float]:

@@ -30,9 +30,13 @@ back) and the wire r_s from the femur socket to the arm tip.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
 from xml.sax.saxutils import quoteattr
 
-from ballu_rt.sim.forces import balloon_mass
+from ballu_rt.sim.forces import balloon_body
+
+if TYPE_CHECKING:
+    from ballu_rt.robot import Robot
 
 MODES = ("2d", "3d")
 
@@ -57,7 +61,7 @@ def _vec(*xs: float) -> str:
     return " ".join(_f(x) for x in xs)
 
 
-def _sensors(p) -> str:
+def _sensors(robot: Robot) -> str:
     """The read-out ``BalluSim.observe`` uses: one ``sensordata`` snapshot, computed by MuJoCo in C."""
     out = []
     for side in ("left", "right"):
@@ -68,7 +72,7 @@ def _sensors(p) -> str:
         out.append(f'<framelinvel name="{name}_linvel" objtype="site" objname="{site}"/>')
     out.append('<framequat name="pelvis_quat" objtype="site" objname="pelvis_center"/>')
     out.append('<framexaxis name="balloon_heading" objtype="site" objname="balloon_center"/>')
-    joints = (["neck"] if p.neck_joint else []) + [f"{side}_{j}" for side in ("left", "right")
+    joints = (["neck"] if robot.neck.enabled else []) + [f"{side}_{j}" for side in ("left", "right")
                                                    for j in ("hip", "knee", "motor")]
     for j in joints:
         out.append(f'<jointpos name="{j}_pos" joint="{j}"/><jointvel name="{j}_vel" joint="{j}"/>')
@@ -76,7 +80,7 @@ def _sensors(p) -> str:
 
 
 def build_mjcf(
-    robot,
+    robot: Robot,
     mode: str = "2d",
     *,
     drag: bool = True,
@@ -87,24 +91,14 @@ def build_mjcf(
 
     ``drag=False`` leaves the drag damper out entirely (for benchmarks and for isolating effects in tests).
     """
-    from ballu_rt.sim.params import SimParameters  # local: keeps this module's import cheap
-
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    p = robot if isinstance(robot, SimParameters) else SimParameters.from_robot(robot)
-    g = p.gravity_m_per_s2
-    timestep_s = p.timestep_s if timestep_s is None else timestep_s
-    integrator = p.integrator if integrator is None else integrator
-    bm = balloon_mass(
-        buoyancy_N=p.buoyancy_N,
-        shell_mass_kg=p.balloon_shell_mass_kg,
-        air_density_kg_per_m3=p.air_density_kg_per_m3,
-        added_mass_coefficient=p.added_mass_coefficient,
-        gravity_m_per_s2=g,
-    )
-    half_width = p.pelvis_length_m / 2.0
-    leg_len = p.femur_length_m + p.tibia_length_m
-    standing_height = leg_len + p.foot_radius_m
+    r = robot
+    g = r.gravity_m_per_s2
+    timestep_s = r.simulation.timestep_s if timestep_s is None else timestep_s
+    integrator = r.simulation.integrator if integrator is None else integrator
+    bm = balloon_body(r)
+    half_width = r.pelvis.length_m / 2.0
     condim = 3 if mode == "2d" else 4  # 3D: torsional friction at the point foot (the rubber cone)
 
     if mode == "2d":
@@ -116,19 +110,20 @@ def build_mjcf(
     else:
         root = '<freejoint name="root"/>'
 
+    balloon_height = r.balloons.center_height_above_pelvis_m
     balloon_joint = ""
-    if p.neck_joint:
+    if r.neck.enabled:
         # BALLU2's balloon tube slides into the pelvis slots and forms a passive pitch joint (section 2.2.3).
         balloon_joint = (
             f'<joint name="neck" type="hinge" axis="0 1 0"'
-            f' pos="{_vec(0, 0, -p.balloon_center_height_m)}" range="{_vec(p.neck_min_rad, p.neck_max_rad)}"'
-            f' damping="{_f(p.neck_damping_N_m_s_per_rad)}"/>'
+            f' pos="{_vec(0, 0, -balloon_height)}" range="{_vec(*r.neck.range_rad)}"'
+            f' damping="{_f(r.neck.damping_nms_per_rad)}"/>'
         )
     inertia = bm.shell_inertia_kg_m2
     balloon_xml = (
-        f'<body name="balloon" pos="{_vec(0, 0, p.balloon_center_height_m)}" gravcomp="{_f(bm.gravcomp)}">'
+        f'<body name="balloon" pos="{_vec(0, 0, balloon_height)}" gravcomp="{_f(bm.gravcomp)}">'
         f"{balloon_joint}"
-        f'<inertial pos="0 0 0" mass="{_f(bm.body_mass_kg)}"'
+        f'<inertial pos="0 0 0" mass="{_f(bm.mass_kg)}"'
         f' diaginertia="{_vec(inertia, inertia, inertia)}"/>'
         f'<geom name="balloon_shape" type="sphere" size="{_f(bm.radius_m)}" mass="0"'
         ' rgba="0.85 0.85 0.95 0.35"/>'
@@ -137,53 +132,56 @@ def build_mjcf(
     )
 
     legs, tendons, actuators = [], [], []
-    r_t, r_f, r_m = p.tibia_to_servo_axis_m, p.femur_socket_m, p.servo_arm_m
+    r_t, r_f = r.tendons.servo_axis_from_knee_m, r.tendons.femur_attachment_from_knee_m
+    r_m = r.servos.arm_length_m
+    femur_len, tibia_len, foot_radius = r.femurs.length_m, r.tibias.length_m, r.contact.foot_radius_m
+    femur_com_z = -femur_len + r.femurs.com_from_knee_m
+    tibia_com_z = -r.tibias.com_from_knee_m
+    foot_com_z = -r.feet.com_from_knee_m
+    tendon_length_m, servo, knees = r.tendon_length_m, r.servos, r.knees
     for side, y in (("left", half_width), ("right", -half_width)):
-        femur_com_z = -p.femur_length_m + p.knee_to_femur_com_m
-        tibia_com_z = -p.knee_to_tibia_com_m
-        foot_com_z = -p.knee_to_foot_com_m
         legs.append(f"""
     <body name="{side}_femur" pos="{_vec(0, y, 0)}">
-      <joint name="{side}_hip" type="hinge" axis="0 -1 0" range="{_vec(p.hip_min_rad, p.hip_max_rad)}"
-             damping="{_f(p.hip_damping_N_m_s_per_rad)}"/>
+      <joint name="{side}_hip" type="hinge" axis="0 -1 0" range="{_vec(*r.hips.range_rad)}"
+             damping="{_f(r.hips.damping_nms_per_rad)}"/>
       <geom name="{side}_hip_mass" type="sphere" size="{_f(_VIS_ROD_RADIUS_M * 1.5)}" mass="{
-            _f(p.hip_mass_kg)
+            _f(r.hips.mass_kg)
         }"/>
       <geom name="{side}_femur_link" type="capsule" fromto="{
-            _vec(0, 0, femur_com_z + p.femur_length_m / 2, 0, 0, femur_com_z - p.femur_length_m / 2)
+            _vec(0, 0, femur_com_z + femur_len / 2, 0, 0, femur_com_z - femur_len / 2)
         }"
-            size="{_f(_VIS_ROD_RADIUS_M)}" mass="{_f(p.femur_mass_kg)}"/>
-      <geom name="{side}_knee_upper" type="sphere" pos="{_vec(0, 0, -p.femur_length_m)}"
-            size="{_f(_VIS_ROD_RADIUS_M * 1.5)}" mass="{_f(p.knee_mass_kg * p.knee_upper_mass_fraction)}"/>
-      <site name="{side}_socket" pos="{_vec(0, 0, -p.femur_length_m + r_f)}" size="{_f(_VIS_SITE_RADIUS_M)}"/>
-      <body name="{side}_tibia" pos="{_vec(0, 0, -p.femur_length_m)}">
-        <joint name="{side}_knee" type="hinge" axis="0 1 0" range="{_vec(p.knee_min_rad, p.knee_max_rad)}"
-               stiffness="{_f(p.knee_spring_N_m_per_rad)}" springref="{_f(-p.knee_preload_rad)}"
-               damping="{_f(p.knee_damping_N_m_s_per_rad)}"/>
+            size="{_f(_VIS_ROD_RADIUS_M)}" mass="{_f(r.femurs.mass_kg)}"/>
+      <geom name="{side}_knee_upper" type="sphere" pos="{_vec(0, 0, -femur_len)}"
+            size="{_f(_VIS_ROD_RADIUS_M * 1.5)}" mass="{_f(knees.upper_mass_kg)}"/>
+      <site name="{side}_socket" pos="{_vec(0, 0, -femur_len + r_f)}" size="{_f(_VIS_SITE_RADIUS_M)}"/>
+      <body name="{side}_tibia" pos="{_vec(0, 0, -femur_len)}">
+        <joint name="{side}_knee" type="hinge" axis="0 1 0" range="{_vec(*knees.range_rad)}"
+               stiffness="{_f(knees.spring_stiffness_nm_per_rad)}" springref="{_f(-knees.spring_preload_rad)}"
+               damping="{_f(knees.damping_nms_per_rad)}"/>
         <geom name="{side}_knee_lower" type="sphere" size="{_f(_VIS_ROD_RADIUS_M * 1.5)}"
-              mass="{_f(p.knee_mass_kg * (1.0 - p.knee_upper_mass_fraction))}" contype="0" conaffinity="1"/>
+              mass="{_f(knees.lower_mass_kg)}" contype="0" conaffinity="1"/>
         <geom name="{side}_tibia_link" type="capsule" fromto="{
-            _vec(0, 0, tibia_com_z + p.tibia_length_m / 2, 0, 0, tibia_com_z - p.tibia_length_m / 2)
+            _vec(0, 0, tibia_com_z + tibia_len / 2, 0, 0, tibia_com_z - tibia_len / 2)
         }"
-              size="{_f(_VIS_ROD_RADIUS_M)}" mass="{_f(p.tibia_mass_kg)}"/>
+              size="{_f(_VIS_ROD_RADIUS_M)}" mass="{_f(r.tibias.mass_kg)}"/>
         <geom name="{side}_foot_mass" type="sphere" pos="{_vec(0, 0, foot_com_z)}" size="{
-            _f(p.foot_radius_m)
+            _f(foot_radius)
         }"
-              mass="{_f(p.foot_mass_kg - _HORN_TOKEN_MASS_KG)}" rgba="0.3 0.3 0.35 1"/>
-        <geom name="{side}_foot" type="sphere" pos="{_vec(0, 0, -p.tibia_length_m)}" size="{
-            _f(p.foot_radius_m)
+              mass="{_f(r.feet.mass_kg - _HORN_TOKEN_MASS_KG)}" rgba="0.3 0.3 0.35 1"/>
+        <geom name="{side}_foot" type="sphere" pos="{_vec(0, 0, -tibia_len)}" size="{
+            _f(foot_radius)
         }"
               mass="0" contype="0" conaffinity="1" condim="{condim}" rgba="0.1 0.1 0.1 1"
-              friction="{_vec(p.foot_friction, p.foot_torsional_friction_m, 0.0)}"/>
-        <site name="{side}_foot_touch" pos="{_vec(0, 0, -p.tibia_length_m)}" size="{_f(2 * p.foot_radius_m)}"
+              friction="{_vec(r.contact.friction, r.contact.torsional_friction_m, 0.0)}"/>
+        <site name="{side}_foot_touch" pos="{_vec(0, 0, -tibia_len)}" size="{_f(2 * foot_radius)}"
               rgba="0 0 0 0"/>
-        <site name="{side}_foot_tip" pos="{_vec(0, 0, -p.tibia_length_m - p.foot_radius_m)}"
+        <site name="{side}_foot_tip" pos="{_vec(0, 0, -tibia_len - foot_radius)}"
               size="{_f(_VIS_SITE_RADIUS_M)}" rgba="0 0 0 0"/>
         <body name="{side}_servo_arm" pos="{_vec(0, 0, -r_t)}">
           <joint name="{side}_motor" type="hinge" axis="0 -1 0" range="{
-            _vec(p.motor_min_rad, p.motor_max_rad)
+            _vec(*servo.range_rad)
         }"
-                 armature="{_f(p.servo_armature_kg_m2)}"/>
+                 armature="{_f(servo.armature_kg_m2)}"/>
           <inertial pos="0 0 0" mass="{_f(_HORN_TOKEN_MASS_KG)}" diaginertia="{
             _vec(*[_HORN_TOKEN_INERTIA_KG_M2] * 3)
         }"/>
@@ -194,24 +192,24 @@ def build_mjcf(
       </body>
     </body>""")
         tendons.append(
-            f'<spatial name="{side}_tendon" limited="true" range="{_vec(0, p.tendon_length_m)}"'
+            f'<spatial name="{side}_tendon" limited="true" range="{_vec(0, tendon_length_m)}"'
             f' solreflimit="{_vec(*TENDON_SOLREF)}" width="0.0015" rgba="0.9 0.9 0.2 1">'
             f'<site site="{side}_socket"/><site site="{side}_arm_tip"/></spatial>'
         )
         actuators.append(
-            f'<intvelocity name="{side}_servo" joint="{side}_motor" kp="{_f(p.servo_gain_N_m_per_rad)}"'
-            f' kv="{_f(p.servo_velocity_gain_N_m_s_per_rad)}"'
-            f' actrange="{_vec(p.motor_relaxed_rad, p.motor_bent_rad)}"'
-            f' ctrlrange="{_vec(-p.servo_speed_rad_per_s, p.servo_speed_rad_per_s)}"'
-            f' forcerange="{_vec(-p.servo_torque_N_m, p.servo_torque_N_m)}"/>'
+            f'<intvelocity name="{side}_servo" joint="{side}_motor" kp="{_f(servo.position_gain_nm_per_rad)}"'
+            f' kv="{_f(servo.velocity_gain_nms_per_rad)}"'
+            f' actrange="{_vec(servo.relaxed_command_rad, servo.bent_command_rad)}"'
+            f' ctrlrange="{_vec(-servo.speed_rad_per_s, servo.speed_rad_per_s)}"'
+            f' forcerange="{_vec(-servo.stall_torque_nm, servo.stall_torque_nm)}"/>'
         )
     if drag:
         actuators.append(
             '<damper name="balloon_drag" site="balloon_center" gear="1 0 0 0 0 0" kv="1" ctrlrange="0 1e6"/>'
         )
 
-    pelvis_mass = p.pelvis_mass_kg + p.counterweight_kg  # the calibration counterweight rides on the pelvis
-    xml = f"""<mujoco model={quoteattr(f"{p.name}_{mode}")}>
+    pelvis_mass = r.pelvis_mass_with_counterweight_kg  # the calibration counterweight rides on the pelvis
+    xml = f"""<mujoco model={quoteattr(f"{r.name}_{mode}")}>
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{_f(timestep_s)}" integrator="{integrator}" gravity="0 0 {_f(-g)}" cone="elliptic"/>
   <visual><global offwidth="640" offheight="480"/><quality shadowsize="0"/></visual>
@@ -226,7 +224,7 @@ def build_mjcf(
   <worldbody>
     <light name="sun" pos="0 0 4" dir="0 0 -1" directional="true"/>
     <geom name="floor" type="plane" size="50 50 0.1" contype="1" conaffinity="0" material="grid"/>
-    <body name="pelvis" pos="{_vec(0, 0, standing_height)}">
+    <body name="pelvis" pos="{_vec(0, 0, r.standing_height_m)}">
       {root}
       <geom name="pelvis_link" type="capsule" fromto="{_vec(0, -half_width, 0, 0, half_width, 0)}"
             size="{_f(_VIS_PELVIS_RADIUS_M)}" mass="{_f(pelvis_mass)}" rgba="0.2 0.4 0.8 1"
@@ -243,16 +241,9 @@ def build_mjcf(
     {"".join(actuators)}
   </actuator>
   <sensor>
-    {_sensors(p)}
+    {_sensors(r)}
   </sensor>
 </mujoco>
 """
     return xml
 
-
-def standing_height_m(robot) -> float:
-    """Pelvis height with both legs straight and vertical, feet touching the floor."""
-    from ballu_rt.sim.params import SimParameters
-
-    p = robot if isinstance(robot, SimParameters) else SimParameters.from_robot(robot)
-    return p.femur_length_m + p.tibia_length_m + p.foot_radius_m

@@ -24,10 +24,10 @@ import mujoco
 import numpy as np
 
 from ballu_rt.errors import BalluError
+from ballu_rt.robot import Robot, load_robot
 from ballu_rt.sim.forces import flow_angles
 from ballu_rt.sim.mjcf import MODES, build_mjcf
 from ballu_rt.sim.observation import FIELD_INDEX, OBSERVATION_FIELDS
-from ballu_rt.sim.params import SimParameters
 
 #: Default control period: the dissertation's simulation and data collection ran at 100 Hz (section 4.2.1).
 DEFAULT_CONTROL_PERIOD_S = 0.01
@@ -72,7 +72,8 @@ class BalluSim:
     """BALLU in MuJoCo.
 
     Args:
-        robot: a robot name ("ballu2"), a ``Robot`` from ``ballu_rt.robot.load_robot``, or ``SimParameters``.
+        robot: a robot name ("ballu2") or a ``Robot`` from ``ballu_rt.robot.load_robot``; kept as ``.robot``
+            (with the overrides applied), the one source of every physical parameter the simulation uses.
         mode: "2d" (sagittal plane) or "3d".
         overrides: robot-file overrides, e.g. ``{"pelvis.mass_kg": "+6.4%"}`` (see ``Robot.with_overrides``).
         drag: include the balloon drag (False only for benchmarks / isolating effects).
@@ -92,10 +93,10 @@ class BalluSim:
     ) -> None:
         if mode not in MODES:
             raise BalluError(f"sim mode must be one of {MODES}, got {mode!r}")
-        self.params = _resolve_params(robot, overrides)
+        self.robot = _resolve_robot(robot, overrides)
         self.mode = mode
         self.drag_enabled = drag
-        timestep_s = self.params.timestep_s if timestep_s is None else timestep_s
+        timestep_s = self.robot.simulation.timestep_s if timestep_s is None else timestep_s
         substeps = control_period_s / timestep_s
         if substeps < 1 or abs(substeps - round(substeps)) > 1e-9:
             raise BalluError(
@@ -103,11 +104,11 @@ class BalluSim:
             )
         self.substeps = round(substeps)
         self.control_period_s = self.substeps * timestep_s
-        self.xml = build_mjcf(self.params, mode, drag=drag, timestep_s=timestep_s)
+        self.xml = build_mjcf(self.robot, mode, drag=drag, timestep_s=timestep_s)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         self._set_reference_configuration()
-        self.drag_table = self.params.drag_table
+        self.drag_table = self.robot.drag.table
         if drag:
             self._drag_axes = (self.drag_table.pitch_deg.tolist(), self.drag_table.yaw_deg.tolist())
             self._drag_grid = self.drag_table.scale.tolist()
@@ -129,7 +130,7 @@ class BalluSim:
         self._hip = (jnt("left_hip"), jnt("right_hip"))
         self._knee = (jnt("left_knee"), jnt("right_knee"))
         self._motor = (jnt("left_motor"), jnt("right_motor"))
-        self._neck = jnt("neck") if self.params.neck_joint else None
+        self._neck = jnt("neck") if self.robot.neck.enabled else None
         self._servo = (m.actuator("left_servo").id, m.actuator("right_servo").id)
         self._servo_act = (int(m.actuator_actadr[self._servo[0]]), int(m.actuator_actadr[self._servo[1]]))
         self._drag = m.actuator("balloon_drag").id if self.drag_enabled else None
@@ -139,7 +140,7 @@ class BalluSim:
         else:
             self._root = jnt("root")
         self._z0 = float(m.body_pos[self._pelvis][2])
-        self._servo_speed = float(self.params.servo_speed_rad_per_s)
+        self._servo_speed = float(self.robot.servos.speed_rad_per_s)
 
         def sensor(name: str) -> slice:
             sid = m.sensor(name).id
@@ -155,7 +156,7 @@ class BalluSim:
         # Joint read-outs gathered in one fancy-index: observation slot <- sensordata slot.
         fi = FIELD_INDEX
         dst, src = [], []
-        joints = [("n", "neck")] if self.params.neck_joint else []
+        joints = [("n", "neck")] if self.robot.neck.enabled else []
         joints += [(f"{j}_{s}", f"{side}_{name}") for s, side in (("L", "left"), ("R", "right"))
                    for j, name in (("h", "hip"), ("k", "knee"), ("m", "motor"))]
         for key, joint in joints:
@@ -179,11 +180,11 @@ class BalluSim:
         stance is
         the configuration in which the wire is actually taut, so its inverse weight is computed there.
         """
-        m, d, p = self.model, self.data, self.params
+        m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         for side in ("left", "right"):
-            d.qpos[m.joint(f"{side}_knee").qposadr[0]] = p.knee_relaxed_rad
-            d.qpos[m.joint(f"{side}_motor").qposadr[0]] = p.motor_relaxed_rad
+            d.qpos[m.joint(f"{side}_knee").qposadr[0]] = self.robot.tendons.knee_angle_at_relaxed_servo_rad
+            d.qpos[m.joint(f"{side}_motor").qposadr[0]] = self.robot.servos.relaxed_command_rad
         mujoco.mj_forward(m, d)
         # Dense tendon Jacobian by central differences along each degree of freedom (the wire is a straight
         # line between two sites, so its length is smooth; this runs once per model).
@@ -215,17 +216,18 @@ class BalluSim:
             initial = InitialState.sample(np.random.default_rng(seed)) if seed is not None else InitialState()
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        p = self.params
+        knee_relaxed = self.robot.tendons.knee_angle_at_relaxed_servo_rad
+        motor_relaxed = self.robot.servos.relaxed_command_rad
         for (qa, _), q in zip(self._hip, (initial.hip_left_rad, initial.hip_right_rad), strict=True):
             d.qpos[qa] = q
         for (qa, _), q in zip(self._knee, (initial.knee_left_rad, initial.knee_right_rad), strict=True):
-            d.qpos[qa] = p.knee_relaxed_rad if q is None else max(q, p.knee_relaxed_rad)
+            d.qpos[qa] = knee_relaxed if q is None else max(q, knee_relaxed)
         for (qa, _), act in zip(self._motor, self._servo_act, strict=True):
-            d.qpos[qa] = p.motor_relaxed_rad
-            d.act[act] = p.motor_relaxed_rad
+            d.qpos[qa] = motor_relaxed
+            d.act[act] = motor_relaxed
         self._set_root(initial.x_m, initial.y_m, self._z0, initial.pitch_rad, initial.yaw_rad)
         mujoco.mj_kinematics(m, d)
-        lowest = min(d.geom_xpos[g][2] - p.foot_radius_m for g in self._feet)
+        lowest = min(d.geom_xpos[g][2] - self.robot.contact.foot_radius_m for g in self._feet)
         self._set_root(initial.x_m, initial.y_m, self._z0 - lowest, initial.pitch_rad, initial.yaw_rad)
         if self.mode == "2d":
             d.qvel[self._root_x[1]] = initial.v_x_m_per_s
@@ -298,7 +300,8 @@ class BalluSim:
             return
         sd = self.data.sensordata
         pitch, yaw = flow_angles(sd[self._s_heading], sd[self._s_balloon_vel])
-        self.data.ctrl[self._drag] = self.params.drag_coefficient_N_s_per_m * self._drag_scale(pitch, yaw)
+        coefficient = self.robot.drag.linear_coefficient_ns_per_m
+        self.data.ctrl[self._drag] = coefficient * self._drag_scale(pitch, yaw)
 
     def _drag_scale(self, pitch_rad: float, yaw_rad: float) -> float:
         """The table's bilinear factor (same as ``DragTable.scale_at``), for one scalar pair without numpy."""
@@ -359,7 +362,7 @@ class BalluSim:
     @property
     def leg_length_m(self) -> float:
         """Straight leg, hip to foot tip (femur + tibia)."""
-        return self.params.femur_length_m + self.params.tibia_length_m
+        return self.robot.leg_length_m
 
     def pelvis_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """(position, rotation matrix) of the pelvis in the world."""
@@ -404,17 +407,9 @@ class BalluSim:
         return o
 
 
-def _resolve_params(robot: Any, overrides: dict[str, Any] | None) -> SimParameters:
-    if isinstance(robot, SimParameters):
-        if overrides:
-            raise BalluError(
-                "overrides apply to a Robot, not to SimParameters (use SimParameters.with_values)"
-            )
-        return robot
+def _resolve_robot(robot: Any, overrides: dict[str, Any] | None) -> Robot:
     if isinstance(robot, str):
-        from ballu_rt.robot import load_robot
-
         robot = load_robot(robot)
-    if overrides:
-        robot = robot.with_overrides(overrides)
-    return SimParameters.from_robot(robot)
+    elif not isinstance(robot, Robot):
+        raise BalluError(f"robot must be a robot name or a ballu_rt.robot.Robot, got {type(robot).__name__}")
+    return robot.with_overrides(overrides) if overrides else robot

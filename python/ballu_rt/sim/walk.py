@@ -36,7 +36,7 @@ def simulate(
 ) -> Trace:
     """Reset ``sim`` and run ``controller`` for ``duration_s``; return the recorded trace."""
     obs = sim.reset(seed=seed, initial=initial)
-    trace = Trace(mode=sim.mode, robot=sim.params.name, control_period_s=sim.control_period_s)
+    trace = Trace(mode=sim.mode, robot=sim.robot.name, control_period_s=sim.control_period_s)
     trace.record(sim)
     steps = round(duration_s / sim.control_period_s)
     bar = None
