@@ -24,6 +24,7 @@ HEADER = struct.Struct("<qq")
 class Transport:
     name = "?"
     modes: tuple[str, ...] = ("poll", "block")
+    why_not: str = ""  # why a mode missing from `modes` is not measured
 
     def __init__(self, role: str, size: int, key: str) -> None:
         self.role, self.size, self.key = role, size, key
@@ -50,7 +51,8 @@ class Transport:
 
 
 class BalluBus(Transport):
-    """ballu-rt through its Python binding: two latest channels."""
+    """ballu-rt through its Python API: two latest channels, the allocation-free calls (write of a prepared
+    record, wait_into), header fields through an int64 view as the shared_memory peer does."""
 
     name = "ballu-rt Python"
 
@@ -79,31 +81,21 @@ class BalluBus(Transport):
         out, inp = ("ping", "pong") if role == "ping" else ("pong", "ping")
         self.writer = bus.writer(out)
         self.reader = bus.reader(inp)
-        self.rec = self.writer.new_record()
+        self.out = self.writer.new_record()
+        self.out_hdr = self.out.reshape(1).view(np.int64)  # i, t0_ns
+        self.inp = np.zeros((), bus.dtype(inp))
+        self.inp_hdr = self.inp.reshape(1).view(np.int64)
 
     def send(self, i: int, t0_ns: int) -> None:
-        rec = self.rec
-        rec["i"] = i
-        rec["t0_ns"] = t0_ns
-        self.writer.write(rec)
+        self.out_hdr[0] = i
+        self.out_hdr[1] = t0_ns
+        self.writer.write(self.out)
 
     def recv(self, block: bool, timeout_s: float) -> tuple[int, int] | None:
-        r = self.reader
-        if block:
-            s = r.wait(timeout_s)
-        else:
-            s = r.read_new()
-            deadline = None
-            while s is None:
-                s = r.read_new()
-                if s is None:
-                    deadline = deadline or time.monotonic() + timeout_s
-                    if time.monotonic() > deadline:
-                        return None
-        if s is None:
+        # poll: spin inside the C++ core (GIL released); block: sleep in the futex.
+        if self.reader.wait_into(self.inp, timeout_s, timeout_s if not block else 0.0) == 0:
             return None
-        rec = s.record
-        return int(rec["i"]), int(rec["t0_ns"])
+        return int(self.inp_hdr[0]), int(self.inp_hdr[1])
 
     def close(self) -> None:
         self.writer.close()
@@ -111,10 +103,11 @@ class BalluBus(Transport):
 
 class SharedMemoryPoll(Transport):
     """multiprocessing.shared_memory with a sequence word, polled: the simplest possible baseline (no
-    torn-read protection, no blocking)."""
+    torn-read protection, no blocking). The message bytes are copied in and out, as any transport must."""
 
     name = "multiprocessing.shared_memory (poll)"
     modes = ("poll",)
+    why_not = "shared_memory has no wait/notify primitive: polling only"
 
     @classmethod
     def setup(cls, key: str, size: int) -> Any:
@@ -138,16 +131,21 @@ class SharedMemoryPoll(Transport):
         self.inp = shared_memory.SharedMemory(name=f"{key}-{inp}")
         for shm in (self.out, self.inp):  # the parent owns them; keep the tracker from unlinking them
             resource_tracker.unregister(shm._name, "shared_memory")  # type: ignore[attr-defined]
+        n_out = (size if role == "ping" else 16) // 8
+        n_in = (16 if role == "ping" else size) // 8
         self.out_seq = np.ndarray((1,), np.int64, self.out.buf, 0)
-        self.out_msg = np.ndarray((2,), np.int64, self.out.buf, 8)
+        self.out_msg = np.ndarray((n_out,), np.int64, self.out.buf, 8)
         self.in_seq = np.ndarray((1,), np.int64, self.inp.buf, 0)
-        self.in_msg = np.ndarray((2,), np.int64, self.inp.buf, 8)
+        self.in_msg = np.ndarray((n_in,), np.int64, self.inp.buf, 8)
+        self.local_out = np.zeros(n_out, np.int64)  # the message as the sender has it
+        self.local_in = np.zeros(n_in, np.int64)    # and as the receiver gets it
         self.seen = 0
         self.sent = 0
 
     def send(self, i: int, t0_ns: int) -> None:
-        self.out_msg[0] = i
-        self.out_msg[1] = t0_ns
+        self.local_out[0] = i
+        self.local_out[1] = t0_ns
+        self.out_msg[:] = self.local_out
         self.sent += 1
         self.out_seq[0] = self.sent
 
@@ -158,10 +156,11 @@ class SharedMemoryPoll(Transport):
             if time.monotonic() > deadline:
                 return None
         self.seen = int(seq[0])
-        return int(self.in_msg[0]), int(self.in_msg[1])
+        self.local_in[:] = self.in_msg
+        return int(self.local_in[0]), int(self.local_in[1])
 
     def close(self) -> None:
-        del self.out_seq, self.out_msg, self.in_seq, self.in_msg
+        del self.out_seq, self.out_msg, self.in_seq, self.in_msg, self.local_out, self.local_in
         self.out.close()
         self.inp.close()
 
@@ -290,7 +289,7 @@ class Iceoryx2(Transport):
     def close(self) -> None:
         for port in ("publisher", "subscriber", "notifier", "listener"):
             getattr(self, port).delete()
-        self.node.delete()
+        del self.node
 
 
 class ECal(Transport):
@@ -298,6 +297,7 @@ class ECal(Transport):
 
     name = "eCAL (Python)"
     modes = ("block",)
+    why_not = "eCAL's Python API delivers by callback on its own thread: no polling receive"
 
     def __init__(self, role: str, size: int, key: str) -> None:
         super().__init__(role, size, key)

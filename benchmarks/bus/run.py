@@ -206,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
         entry = by_peer.setdefault(peer.name, {"peer": peer.name, "latency": [], "throughput": []})
         row: dict[str, Any] = {"bytes": size, "mode": mode}
         if mode not in peer.modes:
-            row["error"] = f"not offered by this peer ({peer.__doc__.strip().splitlines()[0]})"
+            row["error"] = f"not measured: {peer.why_not}"
         else:
             row.update(python_latency(peer, size, mode, n_poll if mode == "poll" else n_block, 200))
         entry["latency"].append(row)

@@ -6,6 +6,7 @@
 #include <pybind11/stl.h>
 
 #include <algorithm>
+#include <climits>
 #include <optional>
 
 #include "ballu/bus/bus.hpp"
@@ -46,10 +47,28 @@ int64_t deadline_from(std::optional<double> timeout_s) {
   return monotonic_ns() + static_cast<int64_t>(t * 1e9);
 }
 
-// Runs wait(deadline) without the GIL, in slices, checking Python signals between slices.
-template <class Wait>
-bool wait_released(Wait&& wait, std::optional<double> timeout_s) {
+// Without the GIL: spins on ready() for up to spin_s (the lowest latency, at the price of a busy core), then
+// sleeps in wait(deadline) in slices, checking Python signals between slices.
+template <class Ready, class Wait>
+bool wait_released(Ready&& ready, Wait&& wait, std::optional<double> timeout_s, double spin_s) {
   const int64_t deadline = deadline_from(timeout_s);
+  if (spin_s > 0) {
+    const int64_t spin_until = std::min(deadline == kForever ? INT64_MAX : deadline,
+                                        monotonic_ns() + static_cast<int64_t>(spin_s * 1e9));
+    bool got = false;
+    {
+      py::gil_scoped_release release;
+      for (uint32_t i = 0;; ++i) {
+        if (ready()) {
+          got = true;
+          break;
+        }
+        if (i % 256 == 255 && monotonic_ns() >= spin_until) break;
+      }
+    }
+    if (got) return true;
+    if (PyErr_CheckSignals() != 0) throw py::error_already_set();
+  }
   for (;;) {
     const int64_t now = monotonic_ns();
     const int64_t slice = deadline == kForever ? now + kSignalCheckNs : std::min(deadline, now + kSignalCheckNs);
@@ -64,17 +83,64 @@ bool wait_released(Wait&& wait, std::optional<double> timeout_s) {
   }
 }
 
-py::buffer_info writable(const py::buffer& b, size_t size, const ChannelLayout& ch) {
-  py::buffer_info info = b.request(true);
-  const auto bytes = static_cast<size_t>(info.size * info.itemsize);
-  if (bytes != size) {
-    throw Error(ErrorCode::kInvalidArgument,
-                "channel '" + ch.spec.name + "': a buffer of " + std::to_string(bytes) + " bytes, but its record has " +
-                    std::to_string(size) + " bytes",
+// Records cross as numpy arrays: reading .data()/.nbytes() of a py::array is much cheaper than a buffer request.
+const void* record_ptr(const py::array& a, size_t size, const ChannelLayout& ch, bool many) {
+  if (!(a.flags() & py::array::c_style)) {
+    throw Error(ErrorCode::kInvalidArgument, "channel '" + ch.spec.name + "': the record array is not contiguous",
                 ch.spec.name);
   }
-  return info;
+  const auto bytes = static_cast<size_t>(a.nbytes());
+  if (many ? bytes % size != 0 : bytes != size) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "channel '" + ch.spec.name + "': " + std::to_string(bytes) + " bytes are not " +
+                    (many ? "a whole number of " : "one ") + std::to_string(size) + "-byte record" + (many ? "s" : ""),
+                ch.spec.name);
+  }
+  return a.data();
 }
+
+// A new record of `dtype` read by `read`, returned as (numpy.void, seq, t_ns), or None.
+template <class Read>
+py::object new_sample(const py::dtype& dtype, Read&& read) {
+  py::array arr(dtype, std::vector<py::ssize_t>{});
+  const ReadResult r = read(arr.mutable_data());
+  if (r.seq == 0) return py::none();
+  return py::make_tuple(arr[py::tuple()], r.seq, r.t_ns);
+}
+
+// A writer as Python holds it: an array of exactly the channel's dtype object is written straight from its
+// bytes (one C++ call, no Python frame); anything else goes through `convert` (Python: validates and builds
+// the array, or raises InvalidInput naming the field).
+struct PyWriter {
+  Writer writer;
+  py::object dtype;
+  py::object convert_one;
+  py::object convert_many;
+
+  const void* fast(py::handle obj, bool many) const {
+    if (!py::isinstance<py::array>(obj)) return nullptr;
+    const auto a = py::reinterpret_borrow<py::array>(obj);
+    const auto bytes = static_cast<size_t>(a.nbytes());
+    const size_t size = writer.record_size();
+    if (a.dtype().ptr() != dtype.ptr() || !(a.flags() & py::array::c_style)) return nullptr;
+    if (many ? bytes % size != 0 : bytes != size) return nullptr;
+    return a.data();
+  }
+  uint64_t write(py::handle obj) {
+    if (const void* p = fast(obj, false)) return writer.write(p, writer.record_size());
+    const auto a = convert_one(obj).cast<py::array>();
+    return writer.write(record_ptr(a, writer.record_size(), writer.channel(), false), writer.record_size());
+  }
+  uint64_t write_many(py::handle obj) {
+    const size_t size = writer.record_size();
+    if (const void* p = fast(obj, true)) {
+      return writer.write_many(p, static_cast<size_t>(py::reinterpret_borrow<py::array>(obj).nbytes()) / size, size);
+    }
+    const auto a = convert_many(obj).cast<py::array>();
+    const void* p = record_ptr(a, size, writer.channel(), true);
+    return writer.write_many(p, static_cast<size_t>(a.nbytes()) / size, size);
+  }
+};
 
 py::dict channel_dict(const ChannelLayout& ch) {
   py::list fields;
@@ -179,36 +245,45 @@ void bind_bus(py::module_& m) {
         return std::nullopt;
       });
 
-  py::class_<Writer>(m, "Writer")
-      .def("write", [](Writer& w, const py::buffer& b) {
-            const py::buffer_info info = writable(b, w.record_size(), w.channel());
-            return w.write(info.ptr, w.record_size());
-          })
-      .def("write_many", [](Writer& w, const py::buffer& b) {
-            py::buffer_info info = b.request();
-            const auto bytes = static_cast<size_t>(info.size * info.itemsize);
-            if (bytes % w.record_size() != 0) {
-              throw Error(ErrorCode::kInvalidArgument, "channel '" + w.channel().spec.name + "': " +
-                          std::to_string(bytes) + " bytes are not a whole number of " +
-                          std::to_string(w.record_size()) + "-byte records", w.channel().spec.name);
-            }
-            return w.write_many(info.ptr, bytes / w.record_size(), w.record_size());
-          })
-      .def("close", &Writer::close)
-      .def_property_readonly("is_open", &Writer::is_open)
-      .def_property_readonly("previous_pid", &Writer::previous_pid)
-      .def_property_readonly("record_size", &Writer::record_size);
+  py::class_<PyWriter>(m, "Writer")
+      .def("write", &PyWriter::write, py::arg("record"),
+           "Publish one record (an array of the channel's dtype, or anything the converter accepts); returns its "
+           "sequence number")
+      .def("write_many", &PyWriter::write_many, py::arg("records"),
+           "Publish records in order (streams: one wake-up); returns the last sequence number")
+      .def("close", [](PyWriter& w) { w.writer.close(); })
+      .def_property_readonly("is_open", [](const PyWriter& w) { return w.writer.is_open(); })
+      .def_property_readonly("previous_pid", [](const PyWriter& w) { return w.writer.previous_pid(); })
+      .def_property_readonly("record_size", [](const PyWriter& w) { return w.writer.record_size(); });
 
   py::class_<LatestReader>(m, "LatestReader")
-      .def("read_into", [](LatestReader& r, const py::buffer& b) -> std::optional<std::pair<uint64_t, int64_t>> {
-            const py::buffer_info info = writable(b, r.channel().record_size, r.channel());
-            const ReadResult res = r.read(info.ptr, r.channel().record_size);
-            if (res.seq == 0) return std::nullopt;
-            return std::make_pair(res.seq, res.t_ns);
-          })
-      .def("wait", [](LatestReader& r, std::optional<double> timeout_s) {
-            return wait_released([&](int64_t deadline) { return r.wait_new(deadline); }, timeout_s);
-          }, py::arg("timeout_s"))
+      .def("read", [](LatestReader& r, const py::dtype& dtype) {
+            return new_sample(dtype, [&](void* out) { return r.read(out, r.channel().record_size); });
+          }, py::arg("dtype"))
+      .def("read_new", [](LatestReader& r, const py::dtype& dtype) -> py::object {
+            if (!r.has_new()) return py::none();
+            return new_sample(dtype, [&](void* out) { return r.read(out, r.channel().record_size); });
+          }, py::arg("dtype"))
+      .def("read_into", [](LatestReader& r, py::array& a) {
+            const size_t size = r.channel().record_size;
+            auto* p = const_cast<void*>(record_ptr(a, size, r.channel(), false));
+            if (!a.writeable()) throw Error(ErrorCode::kInvalidArgument, "read_into needs a writeable array");
+            return r.read(p, size).seq;
+          }, py::arg("out"))
+      .def("wait", [](LatestReader& r, std::optional<double> timeout_s, double spin_s) {
+            return wait_released([&] { return r.has_new(); }, [&](int64_t deadline) { return r.wait_new(deadline); },
+                                 timeout_s, spin_s);
+          }, py::arg("timeout_s"), py::arg("spin_s") = 0.0)
+      .def("wait_into", [](LatestReader& r, py::array& a, std::optional<double> timeout_s, double spin_s) -> uint64_t {
+            const size_t size = r.channel().record_size;
+            auto* p = const_cast<void*>(record_ptr(a, size, r.channel(), false));
+            if (!r.has_new() && !wait_released([&] { return r.has_new(); },
+                                               [&](int64_t deadline) { return r.wait_new(deadline); }, timeout_s,
+                                               spin_s)) {
+              return 0;
+            }
+            return r.read(p, size).seq;
+          }, py::arg("out"), py::arg("timeout_s"), py::arg("spin_s") = 0.0)
       .def_property_readonly("has_new", &LatestReader::has_new)
       .def_property_readonly("last_seq", &LatestReader::last_seq);
 
@@ -226,9 +301,10 @@ void bind_bus(py::module_& m) {
             const py::slice head(0, static_cast<py::ssize_t>(k), 1);
             return py::make_tuple(py::object(records)[head], py::object(seqs)[head], py::object(t_ns)[head], lost);
           }, py::arg("dtype"), py::arg("max_records"))
-      .def("wait", [](StreamReader& r, std::optional<double> timeout_s) {
-            return wait_released([&](int64_t deadline) { return r.wait(deadline); }, timeout_s);
-          }, py::arg("timeout_s"))
+      .def("wait", [](StreamReader& r, std::optional<double> timeout_s, double spin_s) {
+            return wait_released([&] { return r.available() > 0; }, [&](int64_t deadline) { return r.wait(deadline); },
+                                 timeout_s, spin_s);
+          }, py::arg("timeout_s"), py::arg("spin_s") = 0.0)
       .def_property_readonly("available", &StreamReader::available)
       .def_property_readonly("lost", &StreamReader::lost)
       .def_property_readonly("next_seq", &StreamReader::next_seq);
@@ -275,7 +351,10 @@ void bind_bus(py::module_& m) {
             for (const ChannelInfo& c : b.info()) out.append(info_dict(c));
             return out;
           })
-      .def("writer", &Bus::writer, py::arg("channel"))
+      .def("writer", [](const Bus& b, const std::string& channel, py::object dtype, py::object convert_one,
+                        py::object convert_many) {
+            return PyWriter{b.writer(channel), std::move(dtype), std::move(convert_one), std::move(convert_many)};
+          }, py::arg("channel"), py::arg("dtype"), py::arg("convert_one"), py::arg("convert_many"))
       .def("latest_reader", &Bus::latest_reader, py::arg("channel"))
       .def("stream_reader", [](const Bus& b, const std::string& channel, bool oldest) {
             return b.stream_reader(channel, oldest ? StreamReader::Start::kOldest : StreamReader::Start::kNow);

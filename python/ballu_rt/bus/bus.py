@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, Literal
 
 import numpy as np
@@ -22,7 +23,7 @@ from ballu_rt.bus.table import ChannelTable
 DEFAULT_SEGMENT_MODE = 0o660
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Sample:
     """One record of a latest channel: its fields, its sequence number and its publish time."""
 
@@ -31,10 +32,11 @@ class Sample:
     t_ns: int  # CLOCK_MONOTONIC at publish
 
     def __getitem__(self, field: str) -> Any:
+        """``sample["t_ns"]`` is ``sample.record["t_ns"]``."""
         return self.record[field]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Batch:
     """New records of a stream channel, in order; ``lost`` records were overwritten before they were read."""
 
@@ -116,8 +118,7 @@ class Bus:
     # -- endpoints ---------------------------------------------------------------------------------------
     def writer(self, channel: str) -> Writer:
         """Claim the channel for this process (WriterBusy if a live other process holds it)."""
-        dtype = self.table.dtype(channel)
-        return Writer(self._core.writer(channel), channel, dtype)
+        return Writer(self._core, channel, self.table.dtype(channel))
 
     def reader(self, channel: str, start: Literal["now", "oldest"] = "now") -> LatestReader | StreamReader:
         """A reader: LatestReader for latest channels, StreamReader (own cursor) for streams."""
@@ -143,22 +144,24 @@ class Bus:
 
 
 class Writer:
-    """The one writer of a channel. ``write`` accepts a record of the channel's dtype or a dict of fields."""
+    """The one writer of a channel.
 
-    __slots__ = ("_core", "channel", "dtype")
+    ``write(record) -> seq`` publishes one record: a 0-d (or 1-element) array of the channel's dtype, a numpy
+    record of it, or a dict setting every field. ``write_many(records) -> seq`` publishes an array of records
+    in order (a stream's readers are woken once). An array of exactly ``dtype`` goes straight from its bytes
+    into shared memory in one C++ call; anything else is checked and converted first (errors name the field).
+    """
 
-    def __init__(self, core: _core.Writer, channel: str, dtype: np.dtype) -> None:
-        self._core, self.channel, self.dtype = core, channel, dtype
+    __slots__ = ("_core", "channel", "dtype", "write", "write_many")
 
-    def write(self, record: Any) -> int:
-        """Publish one record; returns its sequence number."""
-        if type(record) is np.ndarray and record.dtype is self.dtype and record.size == 1:
-            return self._core.write(record)  # fast path: the exact dtype object from bus.dtype()
-        return self._core.write(self._as_records(record, single=True))
-
-    def write_many(self, records: Any) -> int:
-        """Publish records in order (streams: readers are woken once); returns the last sequence number."""
-        return self._core.write_many(self._as_records(records, single=False))
+    def __init__(self, core_bus: _core.Bus, channel: str, dtype: np.dtype) -> None:
+        self.channel, self.dtype = channel, dtype
+        # The converters are plain functions (no reference back to self: no cycle, so dropping the Writer
+        # releases the claim at once).
+        self._core = core_bus.writer(channel, dtype, partial(_as_records, channel, dtype, True),
+                                     partial(_as_records, channel, dtype, False))
+        self.write = self._core.write
+        self.write_many = self._core.write_many
 
     def new_record(self) -> np.ndarray:
         """A zeroed record (0-d array) to fill in and write."""
@@ -179,100 +182,114 @@ class Writer:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _as_records(self, value: Any, single: bool) -> np.ndarray:
-        if isinstance(value, Mapping):
-            if not single:
-                raise _bad("write_many takes an array of records, not a dict", self.channel)
-            return self._from_dict(value)
-        if isinstance(value, np.void | np.ndarray) and value.dtype.names is not None:
-            self._check_dtype(value.dtype)
-            arr = np.ascontiguousarray(value)
-            if single and arr.size != 1:
-                raise _bad(f"channel {self.channel!r}: write takes one record, got an array of shape "
-                           f"{arr.shape} (use write_many)", self.channel)
-            return arr
-        raise _bad(f"channel {self.channel!r}: expected a record of dtype {self.dtype} or a dict of fields, "
-                   f"got {type(value).__name__}", self.channel)
 
-    def _check_dtype(self, dtype: np.dtype) -> None:
-        if dtype == self.dtype:
-            return
-        want = self.dtype.fields
-        have = dtype.fields or {}
-        for name, (ftype, offset, *_rest) in want.items():
-            if name not in have:
-                raise _bad(f"channel {self.channel!r}: the record has no field {name!r}", self.channel, name)
-            htype, hoffset, *_ = have[name]
-            if htype != ftype or hoffset != offset:
-                raise _bad(f"channel {self.channel!r} field {name!r}: the record has {htype} at offset "
-                           f"{hoffset}, the channel {ftype} at offset {offset}", self.channel, name)
-        extra = [n for n in have if n not in want]
-        if extra:
-            raise _bad(f"channel {self.channel!r}: the record has an unknown field {extra[0]!r}",
-                       self.channel, extra[0])
-        raise _bad(f"channel {self.channel!r}: the record's layout differs (itemsize {dtype.itemsize}, the "
-                   f"channel's {self.dtype.itemsize})", self.channel)
+def _as_records(channel: str, dtype: np.dtype, single: bool, value: Any) -> np.ndarray:
+    """Anything a writer accepts -> a contiguous array of ``dtype`` (the slow path of write / write_many)."""
+    if isinstance(value, Mapping):
+        if not single:
+            raise _bad("write_many takes an array of records, not a dict", channel)
+        return _from_dict(channel, dtype, value)
+    if isinstance(value, np.void | np.ndarray) and value.dtype.names is not None:
+        _check_dtype(channel, dtype, value.dtype)
+        arr = np.ascontiguousarray(value, dtype=dtype)
+        if single and arr.size != 1:
+            raise _bad(f"channel {channel!r}: write takes one record, got an array of shape "
+                       f"{arr.shape} (use write_many)", channel)
+        return arr
+    raise _bad(f"channel {channel!r}: expected a record of dtype {dtype} or a dict of fields, "
+               f"got {type(value).__name__}", channel)
 
-    def _from_dict(self, values: Mapping[str, Any]) -> np.ndarray:
-        rec = np.zeros((), self.dtype)
-        fields = self.dtype.fields
-        for name in values:
-            if name not in fields:
-                raise _bad(f"channel {self.channel!r}: unknown field {name!r} (fields: {', '.join(fields)})",
-                           self.channel, name)
-        for name, (ftype, *_rest) in fields.items():
-            if name not in values:
-                raise _bad(f"channel {self.channel!r}: field {name!r} is missing (a record sets every field)",
-                           self.channel, name)
-            shape = ftype.shape
-            base = ftype.base
-            try:
-                value = np.asarray(values[name])
-            except (TypeError, ValueError) as err:
-                raise _bad(f"channel {self.channel!r} field {name!r}: {err}", self.channel, name) from None
-            if value.shape != shape:
-                raise _bad(f"channel {self.channel!r} field {name!r}: expected shape {shape}, "
-                           f"got {value.shape}", self.channel, name)
-            if not np.can_cast(value.dtype, base, casting="same_kind") and not (
-                    value.dtype.kind in "iub" and base.kind in "iu"):
-                raise _bad(f"channel {self.channel!r} field {name!r}: cannot store {value.dtype} values in a "
-                           f"{base} field", self.channel, name)
-            if base.kind in "iu" and value.size and value.dtype.kind in "iu":
-                info = np.iinfo(base)
-                if value.min() < info.min or value.max() > info.max:
-                    raise _bad(f"channel {self.channel!r} field {name!r}: value out of range for {base}",
-                               self.channel, name)
-            rec[name] = value
-        return rec
+
+def _check_dtype(channel: str, want_dtype: np.dtype, dtype: np.dtype) -> None:
+    if dtype == want_dtype:
+        return
+    want = want_dtype.fields
+    have = dtype.fields or {}
+    for name, (ftype, offset, *_rest) in want.items():
+        if name not in have:
+            raise _bad(f"channel {channel!r}: the record has no field {name!r}", channel, name)
+        htype, hoffset, *_ = have[name]
+        if htype != ftype or hoffset != offset:
+            raise _bad(f"channel {channel!r} field {name!r}: the record has {htype} at offset "
+                       f"{hoffset}, the channel {ftype} at offset {offset}", channel, name)
+    extra = [n for n in have if n not in want]
+    if extra:
+        raise _bad(f"channel {channel!r}: the record has an unknown field {extra[0]!r}", channel, extra[0])
+    raise _bad(f"channel {channel!r}: the record's layout differs (itemsize {dtype.itemsize}, the "
+               f"channel's {want_dtype.itemsize})", channel)
+
+
+def _from_dict(channel: str, dtype: np.dtype, values: Mapping[str, Any]) -> np.ndarray:
+    rec = np.zeros((), dtype)
+    fields = dtype.fields
+    for name in values:
+        if name not in fields:
+            raise _bad(f"channel {channel!r}: unknown field {name!r} (fields: {', '.join(fields)})",
+                       channel, name)
+    for name, (ftype, *_rest) in fields.items():
+        if name not in values:
+            raise _bad(f"channel {channel!r}: field {name!r} is missing (a record sets every field)",
+                       channel, name)
+        shape, base = ftype.shape, ftype.base
+        try:
+            value = np.asarray(values[name])
+        except (TypeError, ValueError) as err:
+            raise _bad(f"channel {channel!r} field {name!r}: {err}", channel, name) from None
+        if value.shape != shape:
+            raise _bad(f"channel {channel!r} field {name!r}: expected shape {shape}, got {value.shape}",
+                       channel, name)
+        if not np.can_cast(value.dtype, base, casting="same_kind") and not (
+                value.dtype.kind in "iub" and base.kind in "iu"):
+            raise _bad(f"channel {channel!r} field {name!r}: cannot store {value.dtype} values in a "
+                       f"{base} field", channel, name)
+        if base.kind in "iu" and value.size and value.dtype.kind in "iu":
+            info = np.iinfo(base)
+            if value.min() < info.min or value.max() > info.max:
+                raise _bad(f"channel {channel!r} field {name!r}: value out of range for {base}",
+                           channel, name)
+        rec[name] = value
+    return rec
 
 
 class LatestReader:
-    """Reads a latest channel: the newest whole record, or waits for a newer one."""
+    """Reads a latest channel: the newest whole record, or waits for a newer one.
 
-    __slots__ = ("_core", "channel", "dtype")
+    The allocation-free calls, straight into C++ (for tight loops):
+    ``read_into(out) -> seq`` copies the newest record into ``out`` (a 0-d array of ``dtype``; 0: never
+    written); ``wait_into(out, timeout_s, spin_s=0.0) -> seq`` waits like ``wait`` (0 on timeout).
+    """
+
+    __slots__ = ("_core", "channel", "dtype", "read_into", "wait_into")
     kind = "latest"
 
     def __init__(self, core: _core.LatestReader, channel: str, dtype: np.dtype) -> None:
         self._core, self.channel, self.dtype = core, channel, dtype
+        self.read_into = core.read_into
+        self.wait_into = core.wait_into
 
     def read(self) -> Sample | None:
         """The newest record (even if already seen); None if the channel was never written. Never blocks."""
-        buf = np.empty((), self.dtype)
-        got = self._core.read_into(buf)
-        if got is None:
-            return None
-        return Sample(buf[()], got[0], got[1])
+        got = self._core.read(self.dtype)
+        return None if got is None else Sample(*got)
 
     def read_new(self) -> Sample | None:
         """The newest record if it is newer than the last one this reader returned, else None."""
-        return self.read() if self._core.has_new else None
+        got = self._core.read_new(self.dtype)
+        return None if got is None else Sample(*got)
 
-    def wait(self, timeout_s: float | None = None) -> Sample | None:
+    @property
+    def has_new(self) -> bool:
+        """True when a record newer than the last one returned is there."""
+        return self._core.has_new
+
+    def wait(self, timeout_s: float | None = None, spin_s: float = 0.0) -> Sample | None:
         """Block (GIL released) until a record newer than the last one returned is published; None on timeout.
-        ``timeout_s=None`` waits forever (Ctrl-C still interrupts)."""
-        if not self._core.has_new and not self._core.wait(timeout_s):
+        ``timeout_s=None`` waits forever (Ctrl-C still interrupts). ``spin_s`` > 0 busy-polls that long before
+        sleeping: the lowest latency, at the cost of a busy core."""
+        if not self._core.has_new and not self._core.wait(timeout_s, spin_s):
             return None
         return self.read()
+
 
     @property
     def last_seq(self) -> int:
@@ -295,9 +312,11 @@ class StreamReader:
         records, seqs, t_ns, lost = self._core.read(self.dtype, limit)
         return Batch(records, seqs, t_ns, lost)
 
-    def wait(self, timeout_s: float | None = None, max_records: int | None = None) -> Batch | None:
-        """Block (GIL released) until at least one new record, then read them; None on timeout."""
-        if not self._core.available and not self._core.wait(timeout_s):
+    def wait(self, timeout_s: float | None = None, max_records: int | None = None,
+             spin_s: float = 0.0) -> Batch | None:
+        """Block (GIL released) until at least one new record, then read them; None on timeout.
+        ``spin_s`` > 0 busy-polls that long before sleeping."""
+        if not self._core.available and not self._core.wait(timeout_s, spin_s):
             return None
         return self.read_new(max_records)
 
