@@ -77,7 +77,9 @@ class Supervisor:
         self.runtime = runtime
         argv = [sys.executable, "-m", "ballu_rt.cli", "up", str(config), "-n", namespace, "--run-dir",
                 str(run_dir), "--no-progress", "-q", *extra]
-        self.proc = subprocess.Popen(argv, env=self.env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self.output = run_dir.parent / f"{run_dir.name}.out"
+        with open(self.output, "wb") as out:
+            self.proc = subprocess.Popen(argv, env=self.env, stdout=out, stderr=subprocess.STDOUT)
 
     def status(self) -> dict[str, Any] | None:
         from ballu_rt.supervisor.control_socket import ControlClient, SupervisorNotRunning
@@ -99,6 +101,9 @@ class Supervisor:
 
 
 def all_running(sup: Supervisor) -> bool:
+    if sup.proc.poll() is not None:
+        tail = sup.output.read_text()[-3000:]
+        raise RuntimeError(f"the supervisor exited ({sup.proc.returncode}):\n{tail}")
     st = sup.status()
     return bool(st) and all(p["state"] == "running" for p in st["processes"])
 

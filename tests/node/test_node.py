@@ -65,12 +65,28 @@ def bus(request: pytest.FixtureRequest):
     Bus.remove(ns)
 
 
+_started: list[subprocess.Popen] = []
+
+
+@pytest.fixture(autouse=True)
+def _kill_leftovers():
+    """A failing test must not leave its probe running."""
+    yield
+    while _started:
+        proc = _started.pop()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
 def start_probe(bus, tmp_path: Path, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen:
     script = tmp_path / "probe.py"
     script.write_text(NODE_SOURCE)
-    return subprocess.Popen([sys.executable, str(script), "--bus", bus.namespace, *args],
+    proc = subprocess.Popen([sys.executable, str(script), "--bus", bus.namespace, *args],
                             env={**os.environ, **(env or {})}, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
+    _started.append(proc)
+    return proc
 
 
 def heartbeat(bus) -> np.void | None:

@@ -59,10 +59,29 @@ def sim_bus(request: pytest.FixtureRequest):
     Bus.remove(ns)
 
 
+_started: list[subprocess.Popen] = []
+
+
+@pytest.fixture(autouse=True)
+def _kill_leftovers():
+    """A failing test must not leave its node running (it would hold its bus writer claims)."""
+    yield
+    while _started:
+        proc = _started.pop()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
 def node(bus, module: str, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", module, "--bus", bus.namespace, *args],
+    return _track(subprocess.Popen([sys.executable, "-m", module, "--bus", bus.namespace, *args],
                             env={**os.environ, **(env or {})}, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+                            stderr=subprocess.STDOUT, text=True))
+
+
+def _track(proc: subprocess.Popen) -> subprocess.Popen:
+    _started.append(proc)
+    return proc
 
 
 def wait_for(pred, timeout_s: float = 30.0):
