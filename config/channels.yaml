@@ -162,3 +162,24 @@ channels:
       t_ns: int64
       knee_bent: "bool[2]"               # left, right: true = bend the knee (binary command 1)
       active: bool                     # false: the operator let go; the controller uses its own commands
+
+  # The simulator's MuJoCo joint positions, one record per control period: replaying them renders a video of
+  # the run from its log (`ballu-rt log plot --video`). qpos[:nq] is used; nq is model dependent (2D 10, 3D 14).
+  sim_qpos:
+    kind: stream
+    capacity: 1024
+    fields:
+      sim_time_ns: int64
+      nq: int32
+      qpos: "float64[32]"
+
+  # What the simulator bridge simulates, written once at its start: enough to rebuild the same MuJoCo model.
+  sim_info:
+    kind: latest
+    fields:
+      robot: "uint8[128]"              # robot name or file path, UTF-8, NUL-padded
+      overrides: "uint8[256]"          # robot-file overrides KEY=VALUE separated by ';'
+      mode: "uint8[8]"                 # "2d" or "3d"
+      seed: int64                      # -1: the nominal start state
+      control_period_s: float64
+      nq: int32

@@ -7,7 +7,8 @@
 # Lockstep: the bridge publishes a clock tick, the controller computes that tick's command, the logger records
 # every record of the tick, and only then does the bridge advance — deterministic for a given --seed, and as
 # fast as the slowest node. For a real-time run, give the bridge `--realtime` instead of `--lockstep-with`.
-# Each run gets a folder out/sim/<timestamp>/ (out/sim/latest): proc/<name>.log, log/*.mcap, plots/*.png.
+# Each run gets a folder out/sim/<timestamp>/ (out/sim/latest): proc/<name>.log, log/*.mcap, plots/*.png and
+# plots/walk.mp4 (rendered from the log after the run).
 namespace: sim
 channels: channels.yaml
 clock: sim
@@ -20,7 +21,7 @@ processes:
   logger:
     module: ballu_rt.nodes.logger
     args: [--tick-after, controller, --out, "{run_dir}/log"]
-    reads: [clock, sim_observation, sim_truth, knee_cmd, imu, joint_enc, tof]
+    reads: [clock, sim_observation, sim_truth, knee_cmd, imu, joint_enc, tof, sim_qpos, sim_info]
   controller:
     module: ballu_rt.nodes.controller
     rate_hz: 100
@@ -33,8 +34,8 @@ processes:
     clock: wall                 # it makes the clock
     args: [--robot, ballu2, --mode, "2d", --seed, "0", --lockstep-with, "controller,logger"]
     reads: [knee_cmd]
-    writes: [clock, imu, joint_enc, tof, sim_truth, sim_observation]
+    writes: [clock, imu, joint_enc, tof, sim_truth, sim_observation, sim_qpos, sim_info]
     required: true              # when the simulation ends (its duration), the run ends
 after_stop:
   - module: ballu_rt.cli
-    args: [log, plot, "{run_dir}/log", --out, "{run_dir}/plots"]
+    args: [log, plot, "{run_dir}/log", --out, "{run_dir}/plots", --video]

@@ -17,7 +17,7 @@ from .conftest import pid_alive, wait_for
 pytestmark = pytest.mark.slow
 
 PERIOD_S = 0.01
-PER_TICK = ("clock", "sim_observation", "sim_truth", "knee_cmd", "imu", "joint_enc")
+PER_TICK = ("clock", "sim_observation", "sim_truth", "knee_cmd", "imu", "joint_enc", "sim_qpos")
 
 
 def observation(run_dir: Path) -> np.ndarray:
@@ -36,6 +36,7 @@ def test_twenty_simulated_seconds_log_everything_walk_and_repeat(launch_file) ->
         assert len(log[name]) == ticks, name
         assert log[name].seq[-1] - log[name].seq[0] == ticks - 1, f"{name}: a record was overwritten unlogged"
     assert len(log["tof"]) == 2 * len(range(0, ticks, 3))  # every third period, one record per foot
+    assert len(log["sim_info"]) == 1  # written once, at the start
     obs = log["sim_observation"].records
     assert np.array_equal(obs["sim_time_ns"], np.arange(ticks) * 10_000_000)
     assert obs["p_c_x"][-1] - obs["p_c_x"][0] > 0.5, "the robot did not walk forward"
@@ -47,7 +48,9 @@ def test_twenty_simulated_seconds_log_everything_walk_and_repeat(launch_file) ->
     # Same seed, same trajectory, bit for bit.
     assert np.array_equal(obs, observation(runs[1].run_dir))
     # The run left its plots, and nothing behind.
-    assert {"fig_4_6_com.png", "fig_4_7_phase.png"} <= {p.name for p in (runs[0].run_dir / "plots").iterdir()}
+    plots = {p.name for p in (runs[0].run_dir / "plots").iterdir()}
+    assert {"fig_4_6_com.png", "fig_4_7_phase.png", "channel_imu.png"} <= plots
+    assert "walk.mp4" in plots or "walk.gif" in plots
     for up in runs:
         assert not Path(f"/dev/shm/ballu.{up.namespace}").exists()
 

@@ -16,6 +16,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     q = log_sub.add_parser("plot", help="plots of a run from its log (PNG files)")
     q.add_argument("paths", nargs="+", metavar="PATH", help=".mcap files or folders of them")
     q.add_argument("-o", "--out", default=None, help="output folder (default: <first path's folder>/plots)")
+    q.add_argument("--video", action="store_true",
+                   help="also render the run (needs sim_qpos and sim_info in the log; MUJOCO_GL=egl)")
     q.set_defaults(func=_plot)
 
 
@@ -35,6 +37,6 @@ def _plot(args: argparse.Namespace) -> int:
 
     first = Path(args.paths[0])
     out = Path(args.out) if args.out else (first if first.is_dir() else first.parent).parent / "plots"
-    for path in plot_log(read_log(args.paths), out):
+    for path in plot_log(read_log(args.paths), out, video=args.video):
         print(path)
     return 0

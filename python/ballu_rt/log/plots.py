@@ -1,8 +1,10 @@
 """Pictures of a run from its log: the simulator's figures (``ballu_rt.sim.plots``) and one plot per channel.
 
 A log with ``sim_observation`` (the Table 4.1 variables) gets exactly the figures ``ballu-rt sim walk`` draws
-(Fig. 4.6, 4.7, and the top view in 3D). Every other logged channel gets a time plot of its numeric fields,
-on the record's own time (``sim_time_ns`` or ``t_ns``) when it has one, else the bus publish time.
+(Fig. 4.6, 4.7, and the top view in 3D); with ``sim_qpos`` and ``sim_info`` also a video of the run, rendered
+by replaying the joint positions in the model ``sim_info`` names (``ballu_rt.sim.video``). Every other logged
+channel gets a time plot of its numeric fields, on the record's own time (``sim_time_ns`` or ``t_ns``) when it
+has one, else the bus publish time.
 """
 
 from __future__ import annotations
@@ -67,11 +69,40 @@ def plot_channel(channel: ChannelLog, out_dir: Path) -> Path | None:
     return path
 
 
-def plot_log(log: Log, out_dir: str | Path) -> list[Path]:
-    """Write the figures of ``log`` into ``out_dir``; returns their paths."""
+def _text(field: np.ndarray) -> str:
+    return bytes(field.astype(np.uint8)).split(b"\0", 1)[0].decode()
+
+
+def render_video(log: Log, out_dir: Path) -> Path:
+    """The run's video from ``sim_qpos``, in the model described by ``sim_info``."""
+    from ballu_rt.errors import BalluError
+    from ballu_rt.robot import parse_override
+    from ballu_rt.sim.simulator import BalluSim
+    from ballu_rt.sim.video import write_video
+
+    info = log["sim_info"].records[-1]
+    robot, mode = _text(info["robot"]), _text(info["mode"])
+    overrides = dict(parse_override(o) for o in _text(info["overrides"]).split(";") if o)
+    model = BalluSim(robot, mode, overrides=overrides).model
+    if model.nq != int(info["nq"]):
+        raise BalluError(f"the log's model has nq = {int(info['nq'])}, {robot} {mode} now has {model.nq}: "
+                         "the robot file changed since the run")
+    rec = log["sim_qpos"].records
+    return write_video(model, rec["qpos"][:, :model.nq], rec["sim_time_ns"] * 1e-9, out_dir / "walk",
+                       progress=True)
+
+
+def plot_log(log: Log, out_dir: str | Path, *, video: bool = False) -> list[Path]:
+    """Write the figures (and, with ``video``, the video) of ``log`` into ``out_dir``; returns their paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths: list[Path] = []
+    if video:
+        if "sim_qpos" not in log.channels or "sim_info" not in log.channels:
+            from ballu_rt.errors import BalluError
+
+            raise BalluError("a video needs the channels sim_qpos and sim_info in the log (log them too)")
+        paths.append(render_video(log, out))
     if "sim_observation" in log.channels and len(log.channels["sim_observation"]):
         from ballu_rt.sim.plots import plot_walk
 
@@ -79,7 +110,7 @@ def plot_log(log: Log, out_dir: str | Path) -> list[Path]:
         paths += plot_walk(observation_columns(log.channels["sim_observation"]), out,
                            title=f"(from the log of '{namespace}')" if namespace else "(from a log)")
     for name in sorted(log.channels):
-        if name == "sim_observation":
+        if name in ("sim_observation", "sim_qpos", "sim_info"):
             continue
         path = plot_channel(log.channels[name], out)
         if path is not None:

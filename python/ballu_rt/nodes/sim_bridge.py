@@ -3,8 +3,9 @@
 Per control period (``--control-period-s``, 10 ms as in the dissertation's data) it applies the latest
 ``knee_cmd``, advances ``BalluSim`` and publishes, in this order: the simulated sensors (``imu``,
 ``joint_enc``, ``tof`` every ``--tof-every`` periods), the ground truth (``sim_truth``, ``sim_observation`` —
-the Table 4.1 variables — and, with ``--perfect-state``, ``state`` as a perfect estimator would), and last the
-``clock``. A node that sees the clock tick therefore finds every record of that tick already on the bus.
+the Table 4.1 variables — and, with ``--perfect-state``, ``state`` as a perfect estimator would), the joint
+positions for replay (``sim_qpos``; ``sim_info`` once at the start says which model), and last the ``clock``.
+A node that sees the clock tick therefore finds every record of that tick already on the bus.
 Records' ``t_ns`` fields carry simulated time (the clock's time base); the bus's publish stamps stay
 monotonic.
 
@@ -43,6 +44,7 @@ log = logging.getLogger("ballu_rt.node")
 
 TRUTH_CHANNELS = ("sim_truth", "sim_observation", "state")
 SENSOR_CHANNELS = ("imu", "joint_enc", "tof")
+REPLAY_CHANNELS = ("sim_qpos", "sim_info")  # written when the bus has them and the launch file allows
 EXTRA_OBSERVATION = ("foot_force_L_N", "foot_force_R_N", "drag_force_N")
 TOF_VALID = 11  # VL53L0X range status of a valid measurement (see the tof channel)
 
@@ -108,6 +110,7 @@ class SimBridgeNode(Node):
         missing = [c for c in wanted if c not in available]
         if missing:
             raise BalluError(f"the bus has no channel {missing[0]!r}, which the simulator bridge publishes")
+        wanted += [c for c in REPLAY_CHANNELS if c in available]  # optional: a video from the log
         self.out = {c: self.writer(c) for c in wanted if c in allowed}
         if "clock" not in self.out:
             raise BalluError("the simulator bridge must write the 'clock' channel (add it to its 'writes')")
@@ -134,6 +137,19 @@ class SimBridgeNode(Node):
         self._rtf_sim_ns = 0
         self.rtf = 0.0
         self.sim.reset(seed=a.seed)
+        room = self.rec["sim_qpos"]["qpos"].shape[0] if "sim_qpos" in self.out else 0
+        if "sim_qpos" in self.out and self.sim.model.nq > room:
+            raise BalluError(f"channel 'sim_qpos' holds {room} joint positions, the model has "
+                             f"{self.sim.model.nq}")
+        if "sim_info" in self.out:
+            r = self.rec["sim_info"]
+            r["robot"] = _text(a.robot, r["robot"].shape[0], "robot")
+            r["overrides"] = _text(";".join(a.override), r["overrides"].shape[0], "overrides")
+            r["mode"] = _text(a.mode, r["mode"].shape[0], "mode")
+            r["seed"] = -1 if a.seed is None else a.seed
+            r["control_period_s"] = self.sim.control_period_s
+            r["nq"] = self.sim.model.nq
+            self.out["sim_info"].write(r)
         log.info("%s: %s %s, seed %s, %s, control period %.0f ms", self.name, robot.name, a.mode, a.seed,
                  "real time" if a.realtime else f"lockstep with {a.lockstep_with or 'nobody'}",
                  self.sim.control_period_s * 1e3)
@@ -212,6 +228,12 @@ class SimBridgeNode(Node):
         if now - self._rtf_wall_ns >= 500_000_000:
             self.rtf = (t_ns - self._rtf_sim_ns) / (now - self._rtf_wall_ns)
             self._rtf_wall_ns, self._rtf_sim_ns = now, t_ns
+        if "sim_qpos" in self.out:
+            r = self.rec["sim_qpos"]
+            r["sim_time_ns"] = t_ns
+            r["nq"] = m.nq
+            r["qpos"][:m.nq] = d.qpos
+            self.out["sim_qpos"].write(r)
         r = self.rec["clock"]
         r["sim_time_ns"] = t_ns
         r["step"] = self.tick
@@ -295,6 +317,16 @@ class SimBridgeNode(Node):
                                 self.cmd)
                     self._absent.add(p.name)
                     break
+
+
+def _text(value: str, size: int, what: str) -> np.ndarray:
+    """UTF-8, NUL-padded, for a uint8[size] field."""
+    data = value.encode()
+    if len(data) > size:
+        raise BalluError(f"sim_info.{what}: {value!r} is longer than the field's {size} bytes")
+    out = np.zeros(size, dtype=np.uint8)
+    out[:len(data)] = np.frombuffer(data, dtype=np.uint8)
+    return out
 
 
 def main(argv: Any = None) -> int:
