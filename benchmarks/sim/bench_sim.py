@@ -7,13 +7,20 @@ that contacts and the tendon are exercised as in real use:
 * ``raw``: ``mj_step(model, data, nstep=10)`` per 10 ms control period, knee ctrl set directly (the floor).
 * ``sim``: ``BalluSim.step`` (servo command, drag refresh, phase tracking, observation).
 * ``env``: ``BalluWalkEnv.step`` (the above + reward, termination).
-Overhead = wall time of ``env`` over ``raw`` − 1, for the same model and the same simulated time.
+Overhead = wall time of ``env`` over ``raw`` − 1, for the same model and the same simulated time. ``BalluSim``
+skips the sensors in all but the last physics step of a control period (bit-identical trajectory), so its
+physics is cheaper than ``raw``'s and the overhead can come out below zero.
+
+Each case is timed best-of-N on wall time (``*_real_time_factor``) and on this process's CPU time
+(``*_cpu_real_time_factor``, less sensitive to other jobs on a shared machine); the load average at the start
+and end is recorded, so a reader can tell a quiet run from a loaded one.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -29,13 +36,15 @@ GOAL_REAL_TIME_FACTOR_3D = 40.0
 GOAL_ENV_OVERHEAD = 0.20
 
 
-def _time(fn, repeats: int) -> float:
-    best = float("inf")
+def _time(fn, repeats: int) -> tuple[float, float]:
+    """Best-of-``repeats`` (wall seconds, CPU seconds) of ``fn()``."""
+    best_wall = best_cpu = float("inf")
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        best_wall = min(best_wall, time.perf_counter() - w0)
+        best_cpu = min(best_cpu, time.process_time() - c0)
+    return best_wall, best_cpu
 
 
 def bench_case(mode: str, drag: bool, sim_seconds: float, repeats: int) -> dict:
@@ -67,7 +76,7 @@ def bench_case(mode: str, drag: bool, sim_seconds: float, repeats: int) -> dict:
         for a in actions:
             env.step(a)
 
-    t_raw, t_sim, t_env = (_time(f, repeats) for f in (raw, with_sim, with_env))
+    (t_raw, c_raw), (t_sim, c_sim), (t_env, c_env) = (_time(f, repeats) for f in (raw, with_sim, with_env))
     return {
         "mode": mode,
         "drag": drag,
@@ -79,6 +88,10 @@ def bench_case(mode: str, drag: bool, sim_seconds: float, repeats: int) -> dict:
         "raw_steps_per_s": steps * sim.substeps / t_raw,
         "sim_overhead_vs_raw": t_sim / t_raw - 1.0,
         "env_overhead_vs_raw": t_env / t_raw - 1.0,
+        "raw_cpu_real_time_factor": sim_seconds / c_raw,
+        "sim_cpu_real_time_factor": sim_seconds / c_sim,
+        "env_cpu_real_time_factor": sim_seconds / c_env,
+        "env_cpu_overhead_vs_raw": c_env / c_raw - 1.0,
     }
 
 
@@ -88,6 +101,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per case")
     parser.add_argument("--repeats", type=int, default=3, help="best of N")
     args = parser.parse_args()
+    load_before = os.getloadavg()
     cases = [
         bench_case(mode, drag, args.seconds, args.repeats) for mode in ("2d", "3d") for drag in (True, False)
     ]
@@ -97,6 +111,10 @@ def main() -> None:
         "mujoco": mujoco.__version__,
         "python": platform.python_version(),
         "machine": platform.machine(),
+        "cpus": os.cpu_count(),
+        "load_average_1min_before_after": [load_before[0], os.getloadavg()[0]],
+        "seconds_per_case": args.seconds,
+        "repeats": args.repeats,
         "cases": cases,
         "goals": {
             "real_time_factor_3d": {

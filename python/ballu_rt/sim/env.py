@@ -26,7 +26,8 @@ from ballu_rt.sim.metrics import SINK_DOWN_HEIGHT_FRACTION, SINK_DOWN_KNEE_RAD, 
 from ballu_rt.sim.observation import FIELD_INDEX, OBSERVATION_FIELDS
 from ballu_rt.sim.simulator import BalluSim
 
-_I_VX, _I_KL, _I_KR, _I_Z = (FIELD_INDEX[k] for k in ("v_c_x", "q_k_L", "q_k_R", "p_c_z"))
+#: What reward and termination read, gathered in one fancy index.
+_REWARD_INPUTS = np.array([FIELD_INDEX[k] for k in ("v_c_x", "q_k_L", "q_k_R", "p_c_z")])
 
 #: Section 4.5.1: the nominal commanded walking speed.
 NOMINAL_TARGET_SPEED_M_PER_S = 0.18
@@ -85,20 +86,21 @@ class BalluWalkEnv(gym.Env):
             raise ValueError(f"action must be two knee commands in {{0, 1}}, got {action!r}") from None
         if left not in (0, 1) or right not in (0, 1):
             raise ValueError(f"action must be two knee commands in {{0, 1}}, got {action!r}")
-        self.sim.step_physics((int(left), int(right)), self.sim.substeps)
+        sim = self.sim
+        sim.step_physics((int(left), int(right)), sim.substeps)
         self._steps += 1
-        o = self.sim.observation_vector()
-        v_x, knee_l, knee_r, z = o[_I_VX], o[_I_KL], o[_I_KR], o[_I_Z]
+        o = sim.observation_vector()
+        v_x, knee_l, knee_r, z = o[_REWARD_INPUTS].tolist()
         reward = math.exp(-(((v_x - self.target_speed_m_per_s) / self.speed_tolerance_m_per_s) ** 2))
         sunk = knee_l >= SINK_DOWN_KNEE_RAD and knee_r >= SINK_DOWN_KNEE_RAD and z < self._sink_height_m
-        t = self.sim.time_s
+        t = sim.data.time
         if not sunk:
             self._sunk_since = None
         elif self._sunk_since is None:
             self._sunk_since = t
         terminated = bool(self._sunk_since is not None and t - self._sunk_since >= SINK_DOWN_MIN_S)
         truncated = self._steps >= self.max_steps
-        info = {"time_s": t, "phase": self.sim.phase, "v_x_m_per_s": float(v_x), "sink_down": terminated}
+        info = {"time_s": t, "phase": sim.phase, "v_x_m_per_s": v_x, "sink_down": terminated}
         return o.astype(np.float32), reward, terminated, truncated, info
 
     def render(self):

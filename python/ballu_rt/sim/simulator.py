@@ -15,7 +15,6 @@ the actuator controls, refreshes the drag coefficient from the table, and reads 
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -33,8 +32,13 @@ from ballu_rt.sim.observation import FIELD_INDEX, OBSERVATION_FIELDS
 DEFAULT_CONTROL_PERIOD_S = 0.01
 #: A foot is "in contact" when the floor pushes on it with more than this (filters grazing contacts).
 CONTACT_FORCE_THRESHOLD_N = 1e-3
+_SENSORS_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 
 PHASE_DS, PHASE_SS, PHASE_AIR = "DS", "SS", "AIR"
+
+#: Observation fields computed in Python from the sensordata snapshot, in ``observation_vector``'s order.
+DERIVED_FIELDS = ("t_phase", "phase_ds", "t_act_L", "t_act_R", "alpha_p", "beta_p", "gamma_p", "s", "p_FF_x",
+                  "p_FF_z", "p_HF_x", "p_HF_z", "contact_L", "contact_R", "cmd_L", "cmd_R")
 
 
 @dataclass(frozen=True)
@@ -109,9 +113,7 @@ class BalluSim:
         self.data = mujoco.MjData(self.model)
         self._set_reference_configuration()
         self.drag_table = self.robot.drag.table
-        if drag:
-            self._drag_axes = (self.drag_table.pitch_deg.tolist(), self.drag_table.yaw_deg.tolist())
-            self._drag_grid = self.drag_table.scale.tolist()
+        self._drag_scale = self.drag_table.scalar_lookup()
         self._index()
         self.reset()
 
@@ -147,13 +149,14 @@ class BalluSim:
             adr = int(m.sensor_adr[sid])
             return slice(adr, adr + int(m.sensor_dim[sid]))
 
+        # Flat sensordata addresses (the read-out works on ``sensordata.tolist()``: plain floats are far
+        # cheaper than numpy scalars for the dozen values the step needs).
         self._s_touch = (sensor("left_touch").start, sensor("right_touch").start)
-        self._s_tip = (sensor("left_foot_tip"), sensor("right_foot_tip"))
-        self._s_pelvis_pos, self._s_pelvis_vel = sensor("pelvis_pos"), sensor("pelvis_linvel")
-        self._s_pelvis_quat = sensor("pelvis_quat")
-        self._s_balloon_pos, self._s_balloon_vel = sensor("balloon_pos"), sensor("balloon_linvel")
-        self._s_heading = sensor("balloon_heading")
-        # Joint read-outs gathered in one fancy-index: observation slot <- sensordata slot.
+        self._s_tip = (sensor("left_foot_tip").start, sensor("right_foot_tip").start)
+        self._s_quat = sensor("pelvis_quat").start
+        self._s_heading = sensor("balloon_heading").start
+        self._s_balloon_vel = sensor("balloon_linvel").start
+        # Observation slots copied straight from sensordata, gathered in one fancy index: dst <- src.
         fi = FIELD_INDEX
         dst, src = [], []
         joints = [("n", "neck")] if self.robot.neck.enabled else []
@@ -162,12 +165,14 @@ class BalluSim:
         for key, joint in joints:
             dst += [fi[f"q_{key}"], fi[f"w_{key}"]]
             src += [sensor(f"{joint}_pos").start, sensor(f"{joint}_vel").start]
-        for field, sl in (("p_c_x", self._s_pelvis_pos), ("v_c_x", self._s_pelvis_vel)):
+        for field, name in (("p_c_x", "pelvis_pos"), ("v_c_x", "pelvis_linvel")):
             dst += [fi[field], fi[field] + 1, fi[field] + 2]
-            src += [sl.start, sl.start + 1, sl.start + 2]
+            src += [sensor(name).start + k for k in range(3)]
         dst += [fi["p_b_x"], fi["v_b_x"]]
-        src += [self._s_balloon_pos.start, self._s_balloon_vel.start]
+        src += [sensor("balloon_pos").start, self._s_balloon_vel]
         self._obs_dst, self._obs_src = np.array(dst), np.array(src)
+        # ... and the slots computed in Python, written in one go, in this order (see observation_vector).
+        self._obs_derived = np.array([fi[k] for k in DERIVED_FIELDS])
 
     def _set_reference_configuration(self) -> None:
         """Give the wire limits the constraint weight of the relaxed stance, not of MuJoCo's straight-knee
@@ -285,11 +290,25 @@ class BalluSim:
         return self.observe()
 
     def step_physics(self, knee_cmd: tuple[int, int] | np.ndarray | None = None, nstep: int = 1) -> None:
-        """Advance ``nstep`` physics steps; the drag coefficient is refreshed once, before them."""
+        """Advance ``nstep`` physics steps; the drag coefficient is refreshed once, before them.
+
+        Sensors (and so ``observe``, the contact phase and the foot forces) are evaluated in the last step
+        only.
+        """
         if knee_cmd is not None:
             self.set_knee_command(knee_cmd)
         self._update_drag()
-        mujoco.mj_step(self.model, self.data, nstep=nstep)
+        m, d = self.model, self.data
+        if nstep > 1:
+            # Sensors are read only after the last step: skip them in the others (~15 % of a 3D step). They
+            # are passive (nothing in the dynamics reads them), so the trajectory is bit for bit the same.
+            flags = m.opt.disableflags
+            m.opt.disableflags = flags | _SENSORS_OFF
+            try:
+                mujoco.mj_step(m, d, nstep=nstep - 1)
+            finally:
+                m.opt.disableflags = flags
+        mujoco.mj_step(m, d)
         self._foot_forces = self.foot_normal_forces_N()
         phase = self._contact_phase()
         if phase != self._phase:
@@ -298,27 +317,11 @@ class BalluSim:
     def _update_drag(self) -> None:
         if self._drag is None:
             return
-        sd = self.data.sensordata
-        pitch, yaw = flow_angles(sd[self._s_heading], sd[self._s_balloon_vel])
+        s = self.data.sensordata.tolist()
+        h, v = self._s_heading, self._s_balloon_vel
+        pitch, yaw = flow_angles(s[h : h + 3], s[v : v + 2])
         coefficient = self.robot.drag.linear_coefficient_ns_per_m
         self.data.ctrl[self._drag] = coefficient * self._drag_scale(pitch, yaw)
-
-    def _drag_scale(self, pitch_rad: float, yaw_rad: float) -> float:
-        """The table's bilinear factor (same as ``DragTable.scale_at``), for one scalar pair without numpy."""
-        ps, ys = self._drag_axes
-        p = min(max(math.degrees(pitch_rad), ps[0]), ps[-1])
-        y = min(max(math.degrees(yaw_rad), ys[0]), ys[-1])
-        i = min(max(bisect.bisect_right(ps, p) - 1, 0), len(ps) - 2)
-        j = min(max(bisect.bisect_right(ys, y) - 1, 0), len(ys) - 2)
-        tp = (p - ps[i]) / (ps[i + 1] - ps[i])
-        ty = (y - ys[j]) / (ys[j + 1] - ys[j])
-        s = self._drag_grid
-        return (
-            (1 - tp) * (1 - ty) * s[i][j]
-            + tp * (1 - ty) * s[i + 1][j]
-            + (1 - tp) * ty * s[i][j + 1]
-            + tp * ty * s[i + 1][j + 1]
-        )
 
     # ------------------------------------------------------------------ state read-out
     def foot_normal_forces_N(self) -> tuple[float, float]:
@@ -327,8 +330,9 @@ class BalluSim:
         Like every sensor, it is evaluated inside ``mj_step`` before integration, i.e. for the state at the
         start of the last physics step (at most one physics step old).
         """
+        left, right = self._s_touch
         sd = self.data.sensordata
-        return float(sd[self._s_touch[0]]), float(sd[self._s_touch[1]])
+        return float(sd[left]), float(sd[right])
 
     def _contact_phase(self) -> str:
         left, right = self._foot_forces
@@ -381,29 +385,36 @@ class BalluSim:
         sd = self.data.sensordata
         o = np.zeros(len(OBSERVATION_FIELDS))
         o[self._obs_dst] = sd[self._obs_src]
-        fi = FIELD_INDEX
-        t = self.time_s
-        o[fi["t_phase"]] = t - self._phase_since
-        o[fi["phase_ds"]] = 1.0 if self._phase == PHASE_DS else 0.0
-        for k, name in ((0, "t_act_L"), (1, "t_act_R")):
-            since = self._act_since[k]
-            o[fi[name]] = 0.0 if since != since else t - since  # NaN = relaxed
-        w, x, y, z = sd[self._s_pelvis_quat]
+        s = sd.tolist()
+        t = self.data.time
+        since_l, since_r = self._act_since
+        qa = self._s_quat
+        w, x, y, z = s[qa], s[qa + 1], s[qa + 2], s[qa + 3]
         roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
         pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
         yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-        o[fi["alpha_p"]], o[fi["beta_p"]], o[fi["gamma_p"]] = roll, pitch, yaw
-        tip_l, tip_r = sd[self._s_tip[0]], sd[self._s_tip[1]]
+        tl, tr = self._s_tip
         c, s_ = math.cos(yaw), math.sin(yaw)
-        along_l, along_r = tip_l[0] * c + tip_l[1] * s_, tip_r[0] * c + tip_r[1] * s_
-        front, hind = (tip_l, tip_r) if along_l >= along_r else (tip_r, tip_l)
-        o[fi["s"]] = abs(along_l - along_r)
-        o[fi["p_FF_x"]], o[fi["p_FF_z"]] = front[0], front[2]
-        o[fi["p_HF_x"]], o[fi["p_HF_z"]] = hind[0], hind[2]
+        along_l, along_r = s[tl] * c + s[tl + 1] * s_, s[tr] * c + s[tr + 1] * s_
+        front, hind = (tl, tr) if along_l >= along_r else (tr, tl)
         left_n, right_n = self._foot_forces
-        o[fi["contact_L"]] = 1.0 if left_n > CONTACT_FORCE_THRESHOLD_N else 0.0
-        o[fi["contact_R"]] = 1.0 if right_n > CONTACT_FORCE_THRESHOLD_N else 0.0
-        o[fi["cmd_L"]], o[fi["cmd_R"]] = self._cmd
+        o[self._obs_derived] = (
+            t - self._phase_since,
+            1.0 if self._phase == PHASE_DS else 0.0,
+            0.0 if since_l != since_l else t - since_l,  # NaN = relaxed
+            0.0 if since_r != since_r else t - since_r,
+            roll,
+            pitch,
+            yaw,
+            abs(along_l - along_r),
+            s[front],
+            s[front + 2],
+            s[hind],
+            s[hind + 2],
+            1.0 if left_n > CONTACT_FORCE_THRESHOLD_N else 0.0,
+            1.0 if right_n > CONTACT_FORCE_THRESHOLD_N else 0.0,
+            *self._cmd,
+        )
         return o
 
 
