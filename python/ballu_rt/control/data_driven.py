@@ -24,7 +24,8 @@ import numpy as np
 
 from ballu_rt.control.duration_model import ControllerModel
 from ballu_rt.control.pattern import DEFAULT_ACTUATION_S, DEFAULT_REST_S, LEGS
-from ballu_rt.learn.features import DURATION, PHASES, StateDefinition
+from ballu_rt.control.state import canonical_state
+from ballu_rt.learn.features import DURATION, PHASES, StateDefinition, StateDefinitionError
 
 _TICK_EPS_S = 1e-9
 
@@ -88,10 +89,15 @@ class DataDrivenController:
                     seen.setdefault(v, None)
         return list(seen)
 
-    def check_state_source(self, variables: list[str] | set[str]) -> None:
-        """Raise (naming the variable) if a state source cannot feed these networks."""
+    def check_state_source(self, fields: list[str] | set[str]) -> None:
+        """Raise (naming the field or variable) if a state source with ``fields`` cannot feed the networks."""
+        probe = dict.fromkeys(fields, 0.0)
+        try:
+            have = canonical_state(probe, 0)
+        except KeyError as err:
+            raise StateDefinitionError(f"state source lacks field {err.args[0]!r}") from None
         for m in self.model.models.values():
-            m.definition.check_available(variables)
+            m.definition.check_available(list(have))
 
     def reset(self) -> None:
         self.decisions = []
@@ -105,13 +111,13 @@ class DataDrivenController:
         self.fallbacks = 0
 
     # -- the loop -------------------------------------------------------------------------------------------
-    def command(self, t_s: float, state: Mapping[str, float], hind_leg: int | None = None) -> tuple[int, int]:
-        """Knee commands (left, right) for this tick. ``hind_leg`` (0/1) picks the first swing leg."""
+    def command(self, t_s: float, obs: Mapping[str, float]) -> tuple[int, int]:
+        """Knee commands (left, right) for this tick from a state source's fields (``control.state``)."""
         if self._phase is None:
-            self._begin(0, t_s, state, hind_leg)
+            self._begin(0, t_s, obs)
         elif t_s - self._start_s >= self._duration_s - _TICK_EPS_S:
             self._durations.append(t_s - self._start_s)
-            self._begin(1 - self._phase, t_s, state, hind_leg)
+            self._begin(1 - self._phase, t_s, obs)
         return self.knees()
 
     __call__ = command
@@ -126,24 +132,34 @@ class DataDrivenController:
         return None if self._phase is None else PHASES[self._phase]
 
     # -- one decision ---------------------------------------------------------------------------------------
-    def _begin(self, phase: int, t_s: float, state: Mapping[str, float], hind_leg: int | None) -> None:
+    def _begin(self, phase: int, t_s: float, obs: Mapping[str, float]) -> None:
         name = PHASES[phase]
-        self._boundaries.append(_Boundary(t_s, {k: float(v) for k, v in state.items()
-                                                if isinstance(v, int | float | np.floating)}))
+        if self._next_swing is None:
+            self._next_swing = LEGS.index(self.first_leg)
         if phase == 1:
-            if self._next_swing is None:
-                self._next_swing = hind_leg if hind_leg in (0, 1) else LEGS.index(self.first_leg)
             self._swing, self._next_swing = self._next_swing, 1 - self._next_swing
+            role_leg = self._swing
         else:
-            self._swing = -1
-        duration, source, inputs = self._decide(name)
+            self._swing, role_leg = -1, self._next_swing
+        try:
+            state, missing = canonical_state(obs, role_leg), None
+        except (KeyError, TypeError, ValueError) as err:
+            state, missing = {}, err
+        self._boundaries.append(_Boundary(t_s, state))
+        if missing is not None:
+            duration, source, inputs = self._fallback(name), f"fallback: state source lacks {missing}", ()
+        else:
+            duration, source, inputs = self._decide(name)
         self._phase, self._start_s, self._duration_s = phase, t_s, duration
         if source != "model":
             self.fallbacks += 1
         self.decisions.append(Decision(t_s, name, duration, self._swing, source, inputs))
 
+    def _fallback(self, phase: str) -> float:
+        return self.fallback_ds_s if phase == "DS" else self.fallback_ss_s
+
     def _decide(self, phase: str) -> tuple[float, str, tuple[float, ...]]:
-        fallback = self.fallback_ds_s if phase == "DS" else self.fallback_ss_s
+        fallback = self._fallback(phase)
         try:
             x = self.inputs(phase)
         except KeyError as err:
@@ -179,5 +195,6 @@ class DataDrivenController:
             else:
                 back = 1 if f.event == "in-1" else 2
                 have = len(self._boundaries) > back
-                x[i] = (self._boundaries[-1 - back] if have else self._boundaries[-1]).state[f.variable]
+                past = self._boundaries[-1 - back] if have else self._boundaries[-1]
+                x[i] = past.state[f.variable] if f.variable in past.state else now[f.variable]
         return x

@@ -41,8 +41,8 @@ DURATION_REFS = (-1, -2)
 """Earlier phases whose duration is a feature: the previous phase and the previous phase of the same type."""
 
 TABLE_4_1: dict[str, str] = {
-    "t_act_L": "time the left knee has been actuated (0 when relaxed)",
-    "t_act_R": "time the right knee has been actuated (0 when relaxed)",
+    "t_act_S": "time the swing leg's knee has been actuated (0 when relaxed)",
+    "t_act_T": "time the other leg's knee has been actuated (0 when relaxed)",
     "p_cx": "pelvis CoM x (world)",
     "p_cz": "pelvis CoM height",
     "v_cx": "pelvis CoM velocity x",
@@ -52,29 +52,30 @@ TABLE_4_1: dict[str, str] = {
     "alpha_p": "pelvis roll",
     "beta_p": "pelvis pitch",
     "gamma_p": "pelvis yaw",
-    "s": "foot distance (front minus hind foot, x)",
+    "s": "foot distance (front minus hind foot, along the heading)",
     "p_FFx": "front foot x relative to the pelvis CoM",
     "p_FFz": "front foot height",
     "p_HFx": "hind foot x relative to the pelvis CoM",
     "p_HFz": "hind foot height",
     "q_n": "neck joint (balloon pitch relative to the pelvis)",
-    "q_hF": "hip angle of the front leg",
-    "q_hH": "hip angle of the hind leg",
-    "q_kF": "knee angle of the front leg",
-    "q_kH": "knee angle of the hind leg",
-    "q_mF": "motor angle of the front leg",
-    "q_mH": "motor angle of the hind leg",
     "w_n": "neck joint velocity",
-    "w_hF": "hip velocity of the front leg",
-    "w_hH": "hip velocity of the hind leg",
-    "w_kF": "knee velocity of the front leg",
-    "w_kH": "knee velocity of the hind leg",
-    "w_mF": "motor velocity of the front leg",
-    "w_mH": "motor velocity of the hind leg",
+    "q_hS": "hip angle of the swing leg",
+    "q_hT": "hip angle of the support leg",
+    "q_kS": "knee angle of the swing leg",
+    "q_kT": "knee angle of the support leg",
+    "q_mS": "motor angle of the swing leg",
+    "q_mT": "motor angle of the support leg",
+    "w_hS": "hip velocity of the swing leg",
+    "w_hT": "hip velocity of the support leg",
+    "w_kS": "knee velocity of the swing leg",
+    "w_kT": "knee velocity of the support leg",
+    "w_mS": "motor velocity of the swing leg",
+    "w_mT": "motor velocity of the support leg",
 }
 """Canonical names of the candidate variables of Table 4.1 with what they mean. Joint variables are given per
-front/hind leg (the role a leg plays in the phase), not per left/right, because a phase-duration model must
-not depend on which leg happens to swing."""
+*role*, not per left/right, because a phase-duration model must not depend on which leg happens to swing: the
+swing leg (S) is the actuated leg in SS and, in DS, the leg that swings next (legs alternate); the other is
+the support leg (T). Both the data and the controller know the roles from the commands alone."""
 
 _FEATURE_RE = re.compile(r"^(?P<var>[A-Za-z_][A-Za-z0-9_]*)\[(?P<ev>in|out|in-1|in-2|-1|-2)\]$")
 

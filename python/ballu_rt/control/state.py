@@ -1,0 +1,46 @@
+"""The controller's view of the robot: a state source's fields mapped to the canonical variables of Table 4.1.
+
+State sources (the simulator's ``observe()``, the estimator's state channel) name fields as in
+``ballu_rt.sim.observation``: world-frame positions, joints per left/right leg. The duration networks want
+quantities that do not depend on where the robot is or which leg it stands on (``learn.features.TABLE_4_1``):
+foot and balloon positions relative to the pelvis, joints per role (swing leg S / support leg T).
+
+numpy-free: runs on the robot.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from ballu_rt.learn.features import TABLE_4_1
+
+SIDES = ("L", "R")
+_SAME = ("p_cx", "p_cz", "v_cx", "v_cz", "v_bx", "alpha_p", "beta_p", "gamma_p", "s", "p_FFz", "p_HFz",
+         "q_n", "w_n")
+_SOURCE = {"p_cx": "p_c_x", "p_cz": "p_c_z", "v_cx": "v_c_x", "v_cz": "v_c_z", "v_bx": "v_b_x",
+           "p_FFz": "p_FF_z", "p_HFz": "p_HF_z"}
+SOURCE_FIELDS = ("p_c_x", "p_c_z", "v_c_x", "v_c_z", "p_b_x", "v_b_x", "alpha_p", "beta_p", "gamma_p", "s",
+                 "p_FF_x", "p_FF_z", "p_HF_x", "p_HF_z", "q_n", "w_n", "t_act_L", "t_act_R",
+                 *(f"{j}_{side}" for j in ("q_h", "q_k", "q_m", "w_h", "w_k", "w_m") for side in SIDES))
+"""Fields a state source must provide."""
+
+
+def canonical_state(obs: Mapping[str, float], swing_leg: int) -> dict[str, float]:
+    """Table 4.1 variables from a source's fields; ``swing_leg`` (0 left / 1 right) is the role-S leg.
+
+    A missing source field raises KeyError naming it (the controller turns that into a safe fallback).
+    """
+    if swing_leg not in (0, 1):
+        raise ValueError(f"swing_leg must be 0 (left) or 1 (right), got {swing_leg!r}")
+    s_side, t_side = SIDES[swing_leg], SIDES[1 - swing_leg]
+    pcx = float(obs["p_c_x"])
+    out = {name: float(obs[_SOURCE.get(name, name)]) for name in _SAME}
+    out["p_bx"] = float(obs["p_b_x"]) - pcx
+    out["p_FFx"] = float(obs["p_FF_x"]) - pcx
+    out["p_HFx"] = float(obs["p_HF_x"]) - pcx
+    out["t_act_S"], out["t_act_T"] = float(obs[f"t_act_{s_side}"]), float(obs[f"t_act_{t_side}"])
+    for joint in ("q_h", "q_k", "q_m", "w_h", "w_k", "w_m"):
+        out[f"{joint}S"] = float(obs[f"{joint}_{s_side}"])
+        out[f"{joint}T"] = float(obs[f"{joint}_{t_side}"])
+    assert len(out) == len(TABLE_4_1)
+    return out
