@@ -74,6 +74,9 @@ def test_no_heartbeat_within_ready_timeout_counts_as_a_failure(launch, tmp_path)
           heartbeat: true
           ready_timeout_s: 1.0
           restart: {{policy: on-failure, backoff_s: 0.1, max_restarts: 1, window_s: 60}}
+        keeper:  # keeps the supervisor up (with every process ended, it would stop)
+          command: [sleep, "300"]
+          heartbeat: false
         """), files=files(tmp_path))
     failed = up.wait_state("mute", "failed", timeout_s=60)
     assert failed["starts"] == 2

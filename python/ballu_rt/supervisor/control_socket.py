@@ -151,14 +151,20 @@ class ControlClient:
         self._buffer = b""
 
     def request(self, cmd: str, **fields: Any) -> dict[str, Any]:
-        self.sock.sendall((json.dumps({"cmd": cmd, **fields}) + "\n").encode())
+        try:
+            self.sock.sendall((json.dumps({"cmd": cmd, **fields}) + "\n").encode())
+        except (BrokenPipeError, ConnectionResetError):
+            raise SupervisorNotRunning(f"the supervisor closed the connection ({self.path})") from None
         return self.receive()
 
     def receive(self, timeout_s: float | None = None) -> dict[str, Any]:
         if timeout_s is not None:
             self.sock.settimeout(timeout_s)
         while b"\n" not in self._buffer:
-            data = self.sock.recv(65536)
+            try:
+                data = self.sock.recv(65536)
+            except ConnectionResetError:
+                data = b""
             if not data:
                 raise SupervisorNotRunning(f"the supervisor closed the connection ({self.path})")
             self._buffer += data
