@@ -116,31 +116,38 @@ def _flow_reader(size: int, key: str, total: int, out: mp.Queue) -> None:
     from ballu_rt.bus import Bus
 
     _pin(1)
-    r = Bus.attach(key).reader("flow")
+    bus = Bus.attach(key)
+    r = bus.reader("flow")
+    ack = bus.writer("ack")
+    progress = np.zeros((), bus.dtype("ack"))
     out.put("ready")
     got = 0
     t_first = t_last = 0
     while got + r.lost < total:
-        b = r.wait(TIMEOUT_S)
+        b = r.wait(TIMEOUT_S, spin_s=0.01)  # spin (keeping up with a fast writer), then sleep
         if b is None:
             break
         now = time.monotonic_ns()
         t_first = t_first or now
         t_last = now
         got += len(b)
+        progress["n"] = got + r.lost
+        ack.write(progress)
     s = (t_last - t_first) / 1e9
     out.put({"received": got, "lost": r.lost, "msgs_per_s": got / s if s else 0.0,
              "MB_per_s": got * size / s / 1e6 if s else 0.0})
 
 
 def python_throughput(size: int, total: int) -> dict[str, Any]:
-    """ballu-rt Python: a stream, written in batches of 64 records (write_many) as fast as possible."""
+    """ballu-rt Python: a stream written in batches of 64 records (write_many) as fast as the reader can take
+    them without loss (it acknowledges its progress on `ack`; the writer stays within half a ring)."""
     from ballu_rt.bus import Bus, ChannelTable
 
     key = f"bb{uuid.uuid4().hex[:10]}"
     fields = {"i": "int64", "pad": f"uint8[{size - 8}]"}
     flow = {"kind": "stream", "capacity": 4096, "fields": fields}
-    table = ChannelTable.from_dict({"channels": {"flow": flow}})
+    ack = {"kind": "latest", "fields": {"n": "int64"}}
+    table = ChannelTable.from_dict({"channels": {"flow": flow, "ack": ack}})
     bus = Bus.create(key, table)
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
@@ -150,9 +157,14 @@ def python_throughput(size: int, total: int) -> dict[str, Any]:
         assert q.get(timeout=60) == "ready"
         _pin(0)
         w = bus.writer("flow")
+        acked = bus.reader("ack")
+        progress = np.zeros((), bus.dtype("ack"))
         batch = np.zeros(64, bus.dtype("flow"))
         t0 = time.perf_counter()
-        for _ in range(total // 64):
+        for k in range(total // 64):
+            while k * 64 - int(progress["n"]) >= 2048:  # flow control: within half a ring of the reader
+                if acked.wait_into(progress, 10.0, 1.0) == 0:
+                    raise TimeoutError("the reader stopped acknowledging")
             w.write_many(batch)
         write_s = time.perf_counter() - t0
         res = q.get(timeout=120)

@@ -4,8 +4,9 @@
 // ponger reads it and computes now - (the record's publish timestamp, CLOCK_MONOTONIC taken inside write()),
 // then acknowledges on `pong`; the pinger waits for the acknowledgement before the next ping, so every sample
 // is an unloaded one-way latency. "poll" spins on the sequence number; "block" sleeps in the futex.
-// Throughput: the writer publishes N records into a stream as fast as it can; the reader reads batches and
-// counts what it got and what it lost. The two processes are pinned to CPUs 0 and 1 when there are two.
+// Throughput: the writer publishes N records into a stream as fast as it can without overrunning the reader
+// (the reader acknowledges its progress on `pong`, the writer stays within half a ring of it), so the figure
+// is the sustainable lossless rate; `lost` counts what was overwritten anyway (should be 0). The two processes are pinned to CPUs 0 and 1 when there are two.
 //
 //   ballu_bench_bus [--quick]      prints one JSON object on stdout
 #include <sched.h>
@@ -132,12 +133,16 @@ std::string throughput(size_t bytes, uint64_t records) {
     pin(1);
     Bus b = Bus::attach(ns);
     StreamReader r = b.stream_reader("flow");
+    Writer ack = b.writer("pong");
     std::vector<uint8_t> out(bytes * 4096);
     char one = 1;
     (void)!write(ready[1], &one, 1);
     uint64_t got = 0, lost = 0;
     int64_t t_first = 0, t_last = 0;
     while (got + lost < records) {
+      // Spin (a reader keeping up with a fast writer), sleep in the futex only after ~1 ms without data.
+      for (int spin = 0; r.available() == 0 && spin < 100'000; ++spin) {
+      }
       if (r.available() == 0 && r.wait(monotonic_ns() + 2'000'000'000) != WaitStatus::kReady) break;
       uint64_t lost_now = 0;
       const size_t k = r.read(out.data(), nullptr, nullptr, 4096, &lost_now);
@@ -146,6 +151,8 @@ std::string throughput(size_t bytes, uint64_t records) {
       t_last = now;
       got += k;
       lost += lost_now;
+      const uint64_t progress = got + lost;
+      ack.write(&progress, sizeof progress);
     }
     char buf[256];
     const double s = static_cast<double>(t_last - t_first) / 1e9;
@@ -163,9 +170,17 @@ std::string throughput(size_t bytes, uint64_t records) {
   char one = 0;
   (void)!read(ready[0], &one, 1);
   Writer w = bus.writer("flow");
+  LatestReader acked = bus.latest_reader("pong");
   std::vector<uint8_t> rec(bytes, 0xcd);
+  uint64_t progress = 0;
+  const uint64_t window = 4096 / 2;
   const int64_t t0 = monotonic_ns();
-  for (uint64_t i = 0; i < records; ++i) w.write(rec.data(), bytes);
+  for (uint64_t i = 0; i < records; ++i) {
+    while (i - progress >= window) {  // flow control: stay within half a ring of the reader
+      if (acked.has_new()) acked.read(&progress, sizeof progress);
+    }
+    w.write(rec.data(), bytes);
+  }
   const double write_s = static_cast<double>(monotonic_ns() - t0) / 1e9;
   std::string out(256, '\0');
   const ssize_t n = read(fds[0], out.data(), out.size());

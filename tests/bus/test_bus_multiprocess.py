@@ -45,6 +45,7 @@ def first_line(proc: subprocess.Popen) -> dict:
     return json.loads(line)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("words", [7, 511])  # records of 64 B and 4 KiB (seq + words)
 def test_torn_read_stress_cpp(ns, words):
     Bus.create(ns, payload_table(words=words, capacity=256))
@@ -114,6 +115,7 @@ def _py_writer(ns: str, records: int) -> None:
             wi.write(rec)
 
 
+@pytest.mark.slow
 def test_torn_read_stress_python(ns):
     """The same through the Python binding: a Python writer process, Python reader processes."""
     Bus.create(ns, payload_table(words=7, capacity=4096))
@@ -138,6 +140,7 @@ def test_torn_read_stress_python(ns):
     assert stream["delivered"] + stream["lost"] == records
 
 
+@pytest.mark.slow
 def test_kill9_writers_leave_whole_records_and_can_be_taken_over(ns):
     """kill -9 of writers at random moments, many times. Readers see only whole records, in order or counted
     lost; none hangs past its idle timeout; each new writer takes over the dead one's claim."""

@@ -1,0 +1,73 @@
+"""Channel tables from YAML: every mistake is reported with file, line and key; layouts match numpy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ballu_rt.bus import ChannelTable
+from ballu_rt.errors import ConfigError
+
+
+def load(tmp_path, text: str) -> ChannelTable:
+    path = tmp_path / "channels.yaml"
+    path.write_text(text)
+    return ChannelTable.load(path)
+
+
+def test_project_table_loads_and_matches_c_layout(table):
+    imu = table.dtype("imu")
+    assert imu.names[:3] == ("t_ns", "accel_mps2", "gyro_rps")
+    assert imu.fields["accel_mps2"][1] == 8 and imu.fields["accel_mps2"][0] == np.dtype(("<f4", (3,)))
+    assert imu.itemsize == table.channel("imu").record_size
+    for name in table.channels():  # numpy's own aligned layout of the same fields is the C layout
+        dt = table.dtype(name)
+        aligned = np.dtype([(n, dt.fields[n][0]) for n in dt.names], align=True)
+        assert aligned.itemsize == dt.itemsize and all(
+            aligned.fields[n][1] == dt.fields[n][1] for n in dt.names), name
+    assert ChannelTable.from_dict(table.to_dict()) == table
+    assert ChannelTable.parse_canonical(table.canonical_text) == table
+
+
+@pytest.mark.parametrize(("text", "line", "key", "message"), [
+    ("channels:\n  imu:\n    kind: stream\n    capacity: 8\n    fields: {a: float16}\n", 5,
+     "channels.imu.fields.a", "cannot be laid out"),
+    ("channels:\n  imu:\n    kind: stream\n    capacity: 8\n    fields:\n      a: \"float32[0]\"\n", 6,
+     "channels.imu.fields.a", "positive integer"),
+    ("channels:\n  imu:\n    kind: strem\n    fields: {a: int8}\n", 3, "channels.imu.kind",
+     "latest' or 'stream"),
+    ("channels:\n  imu:\n    kind: stream\n    fields: {a: int8}\n", 3, "channels.imu", "capacity"),
+    ("channels:\n  s:\n    kind: latest\n    capacity: 4\n    fields: {a: int8}\n", 4, "channels.s.capacity",
+     "no capacity"),
+    ("channels:\n  s:\n    kind: latest\n    fields: {a: int8}\n    colour: red\n", 5, "channels.s.colour",
+     "unknown key"),
+    ("channels:\n  s:\n    kind: latest\n    fields: {a: int8, a: int16}\n", 4, "channels.s.fields.a",
+     "duplicate key"),
+    ("channels:\n  bad-name:\n    kind: latest\n    fields: {a: int8}\n", 2, "channels.bad-name",
+     "invalid channel name"),
+    ("channels:\n  s:\n    kind: latest\n    fields: {1x: int8}\n", 4, "channels.s.fields.1x",
+     "invalid field name"),
+    ("channels:\n  s:\n    kind: latest\n    fields: {a: [1, 2]}\n", 4, "channels.s.fields.a",
+     "expected a dtype"),
+    ("channels:\n  s:\n    kind: latest\n    fields: {}\n", 4, "channels.s.fields", "non-empty"),
+    ("channels:\n  s:\n    kind: stream\n    capacity: 1\n    fields: {a: int8}\n", 4, "channels.s.capacity",
+     ">= 2"),
+    ("chanels: {}\n", 1, "chanels", "unknown key"),
+])
+def test_errors_name_file_line_and_key(tmp_path, text, line, key, message):
+    with pytest.raises(ConfigError) as err:
+        load(tmp_path, text)
+    e = err.value
+    assert e.path.endswith("channels.yaml") and e.line == line and e.key == key, str(e)
+    assert message in str(e)
+
+
+def test_record_too_large_is_reported_at_the_field(tmp_path):
+    with pytest.raises(ConfigError, match="record limit") as err:
+        load(tmp_path, "channels:\n  s:\n    kind: latest\n    fields:\n      a: \"float64[1000,1000]\"\n")
+    assert err.value.line == 5
+
+
+def test_unreadable_file(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read"):
+        ChannelTable.load(tmp_path / "missing.yaml")
