@@ -31,6 +31,7 @@ NODE_SOURCE = textwrap.dedent('''
         def add_arguments(cls, parser):
             parser.add_argument("--fail", choices=("none", "setup", "step"), default="none")
             parser.add_argument("--marker")
+            parser.add_argument("--on-channel")
 
         def setup(self):
             if self.args.fail == "setup":
@@ -41,6 +42,12 @@ NODE_SOURCE = textwrap.dedent('''
             if self.args.fail == "step" and tick.index == 3:
                 raise RuntimeError("boom")
             self.out.write({"sim_time_ns": tick.sim_time_ns, "index": tick.index})
+
+        def run(self):
+            if self.args.on_channel:
+                self.run_on_channel(self.args.on_channel)
+            else:
+                super().run()
 
         def teardown(self):
             if self.args.marker:
@@ -174,3 +181,18 @@ def test_missing_bus_is_a_clear_error(tmp_path: Path) -> None:
 def test_tick_partner_requires_a_heartbeat_channel(bus) -> None:
     with pytest.raises(BalluError, match="no heartbeat channel 'node_ghost'"):
         TickPartner(bus, "ghost")
+
+
+def test_event_loop_steps_once_per_new_record(bus, tmp_path: Path) -> None:
+    proc = start_probe(bus, tmp_path, "--on-channel", "other")
+    wait_for(lambda: (h := heartbeat(bus)) is not None and h["state"] == hb.RUNNING)
+    other, out = bus.writer("other"), bus.reader("out", start="oldest")
+    steps: list[int] = []
+    for x in range(5):
+        other.write({"x": x})
+        wait_for(lambda x=x: steps.extend(out.read_new().records["index"].tolist()) or len(steps) > x)
+    time.sleep(0.3)
+    steps.extend(out.read_new().records["index"].tolist())
+    assert steps == [0, 1, 2, 3, 4]  # one step per new record, none without
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=20) == 0
