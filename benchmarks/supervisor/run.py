@@ -224,7 +224,7 @@ def main() -> int:
     quick = args.quick
     fifo_ok = fifo_permitted()
     machine = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),
-               "sched_fifo_permitted": fifo_ok}
+               "sched_fifo_permitted": fifo_ok, "load_average_at_start": os.getloadavg()}
     result: dict[str, Any] = {"machine": machine}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
@@ -234,6 +234,7 @@ def main() -> int:
                  for fifo in ((False, True) if fifo_ok else (False,))]
         result["jitter"] = [bench_jitter(tmp, r, 2.0 if quick else 10.0, load, fifo)
                             for r, load, fifo in tqdm(cases, desc="jitter")]
+    machine["load_average_at_end"] = os.getloadavg()  # other work on a shared machine shows up here
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))
