@@ -7,7 +7,8 @@ processes whose dependencies are ready, checks heartbeats (readiness, watchdog) 
 Stopping is orderly: processes get SIGTERM one after the other in reverse start order (the simulator before
 the controller before the logger, so the log holds everything), SIGKILL after their ``stop_timeout_s``; then
 the bus segment is removed, the ``after_stop`` commands run (plots from the log) and the namespace is
-released.
+released. A run ends on ``ballu-rt stop``, SIGTERM/SIGINT, its ``--duration``, a ``required`` process ending,
+or every process having ended for good; ``up`` then exits 0, or 1 if a process failed.
 """
 
 from __future__ import annotations
@@ -139,13 +140,15 @@ class Supervisor:
         self.selector = selectors.DefaultSelector()
         self.started_wall_s = 0.0
         self.exit_code = 0
+        self._children: ChildrenFile | None = None
 
     # -- lifecycle ------------------------------------------------------------------------------------------
     def run(self) -> int:
         """Run until stopped (control socket, SIGTERM/SIGINT, duration, a required process ending)."""
         lock = NamespaceLock(self.namespace)
+        lock.acquire({"config": str(self.cfg.path)})  # first: a refused `up` must not make a run folder
         self.run_dir = make_run_dir(self.cfg, self._run_dir_arg)
-        lock.acquire({"config": str(self.cfg.path), "run_dir": str(self.run_dir)})
+        lock.update({"config": str(self.cfg.path), "run_dir": str(self.run_dir)})
         file_handler = logging.FileHandler(self.run_dir / "supervisor.log")
         file_handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
         log.addHandler(file_handler)
@@ -254,7 +257,7 @@ class Supervisor:
                 else:
                     if self._step_stop(now):
                         break
-                if changed:
+                if changed and self._children is not None:
                     self._children.write({p.name: p.pid for p in self.procs if p.pid is not None})
                 for key, _ in self.selector.select(self._sleep_s(time.monotonic())):
                     key.data()

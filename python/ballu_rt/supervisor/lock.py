@@ -53,6 +53,12 @@ class NamespaceLock:
         os.write(fd, json.dumps({"pid": os.getpid(), **info}).encode())
         self._fd = fd
 
+    def update(self, info: dict[str, Any]) -> None:
+        """Rewrite what the lock file says about its holder."""
+        assert self._fd is not None
+        os.ftruncate(self._fd, 0)
+        os.pwrite(self._fd, json.dumps({"pid": os.getpid(), **info}).encode(), 0)
+
     def release(self) -> None:
         if self._fd is not None:
             os.ftruncate(self._fd, 0)
