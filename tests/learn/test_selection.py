@@ -8,9 +8,10 @@ from ballu_rt.learn.features import DISSERTATION_DS, DISSERTATION_SS
 from ballu_rt.learn.segmentation import segment
 from ballu_rt.learn.selection import (
     SelectionConfig,
-    objective,
+    bic,
     plot_scores,
     rank,
+    rank_r2,
     search,
     select,
     spearman_matrix,
@@ -41,21 +42,35 @@ def test_constant_column_scores_nan_like_scipy():
         assert np.isnan(stats.spearmanr(x[:, 0], x[:, 1]).statistic)
 
 
+def test_rank_r2_is_the_r2_of_least_squares_on_ranks():
+    rng = np.random.default_rng(4)
+    x = rng.standard_normal((400, 3))
+    y = x[:, 0] ** 3 - 0.5 * x[:, 1] + 0.3 * rng.standard_normal(400)
+    r = spearman_with(x, y)
+    ours = rank_r2(r, spearman_matrix(x))
+    a = np.column_stack([np.ones(400), rank(x)])
+    ry = rank(y)
+    resid = ry - a @ np.linalg.lstsq(a, ry, rcond=None)[0]
+    assert ours == pytest.approx(1 - resid.var() / ry.var(), abs=1e-9)
+
+
 def test_search_rejects_redundant_pairs_and_matches_brute_force():
     rng = np.random.default_rng(3)
     base = rng.standard_normal((300, 4))
     x = np.column_stack([base, base[:, 0] + 0.01 * rng.standard_normal(300)])  # feature 4 duplicates 0
-    scores = np.array([0.8, 0.5, 0.45, 0.1, 0.79])
-    corr = spearman_matrix(x)
+    y = base[:, 0] + 0.6 * base[:, 1] + 0.3 * base[:, 2] + 0.5 * rng.standard_normal(300)
+    r, corr = spearman_with(x, y), spearman_matrix(x)
     cfg = SelectionConfig(max_size=5, redundancy_max=0.8)
-    combo, j, _ = search(scores, corr, cfg)
+    combo, r2, score, _ = search(r, corr, 300, cfg)
     assert not ({0, 4} <= set(combo))
     import itertools
-    best = max((objective(scores[list(c)], corr[np.ix_(c, c)]), c)
+    best = min((bic(rank_r2(r[list(c)], corr[np.ix_(c, c)]), len(c), 300), c)
                for k in range(1, 6) for c in itertools.combinations(range(5), k)
                if all(abs(corr[a, b]) <= 0.8 for a, b in itertools.combinations(c, 2)))
-    assert j == pytest.approx(best[0])
+    assert score == pytest.approx(best[0])
     assert set(combo) == set(best[1])
+    assert {1, 2} <= set(combo) and set(combo) & {0, 4}   # the three true inputs (one of the twins)
+    assert 3 not in combo                                  # the irrelevant one pays ln n and stays out
 
 
 def test_selection_finds_the_variables_the_durations_depend_on(synthetic, tmp_path):

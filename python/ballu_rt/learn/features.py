@@ -77,6 +77,12 @@ TABLE_4_1: dict[str, str] = {
 swing leg (S) is the actuated leg in SS and, in DS, the leg that swings next (legs alternate); the other is
 the support leg (T). Both the data and the controller know the roles from the commands alone."""
 
+DESIRABLE: frozenset[str] = frozenset({"p_cz", "v_cx", "v_cz", "p_bx", "v_bx", "alpha_p", "beta_p", "gamma_p",
+                                        "s", "p_FFx", "p_FFz", "p_HFx", "p_HFz", "q_n", "w_n"})
+"""Variables whose *exit* value can be a goal (§4.4: x_out is the desired state): the body's and the feet's
+state. A joint's, motor's or actuation clock's value at the exit is a consequence of the commanded timing —
+fed as a 'desired' value it would only restate the duration — so those are candidates at entries only."""
+
 _FEATURE_RE = re.compile(r"^(?P<var>[A-Za-z_][A-Za-z0-9_]*)\[(?P<ev>in|out|in-1|in-2|-1|-2)\]$")
 
 
@@ -121,9 +127,10 @@ class Feature:
 
 
 def candidate_features(variables: list[str] | tuple[str, ...]) -> list[Feature]:
-    """Every feature §4.2.2 scores: each variable at every boundary, plus the two earlier durations."""
+    """Every feature §4.2.2 scores: each variable at every boundary (exits only of ``DESIRABLE`` ones), plus
+    the two earlier durations."""
     out = [Feature(DURATION, str(ref)) for ref in DURATION_REFS]
-    out += [Feature(var, ev) for var in variables for ev in EVENTS]
+    out += [Feature(var, ev) for var in variables for ev in EVENTS if ev != "out" or var in DESIRABLE]
     return out
 
 

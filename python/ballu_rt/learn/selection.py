@@ -7,11 +7,12 @@
    hand; the candidate pool is expanded tier by tier from the best one.
 3. *Multicollinearity*: the Spearman correlation between the pooled features; a combination holding two
    features correlated beyond ``redundancy_max`` is rejected.
-4. *Combination search*: every admissible combination of the pool up to ``max_size`` is scored with the
-   minimum-redundancy-maximum-relevance criterion (Peng et al. 2005, difference form) on Spearman scores,
-   J(S) = mean_{i∈S} s_i − mean_{i,j∈S} |ρ_ij| — "the largest correlation with the target and the least
-   correlation between the variables"; the best J wins. The i = j terms make a lone feature pay its full
-   self-redundancy, so sets grow while an added feature brings more relevance than redundancy.
+4. *Combination search*: every admissible combination of the pool up to ``max_size`` is scored by how much
+   of the duration's rank variance it explains together — the multiple correlation of ranks,
+   R²(S) = r_Sᵀ C_S⁻¹ r_S from the Spearman vector r (features vs duration) and matrix C (between features) —
+   and the size is chosen by the Bayesian information criterion n·ln(1 − R²) + |S|·ln n: "the largest
+   correlation with the target and the least correlation between the variables", since a feature correlated
+   with those already chosen adds little R² but always pays its ln n.
 """
 
 from __future__ import annotations
@@ -35,8 +36,6 @@ from ballu_rt.learn.segmentation import PhaseTable
 
 NOT_CANDIDATES = {"p_cx": "world position: a duration model must not depend on where the robot is"}
 """Variables left out of the candidate list, with why."""
-
-
 # -- Spearman (§1.3.1): Pearson correlation of ranks, ties get their average rank ---------------------------
 def rank(values: np.ndarray) -> np.ndarray:
     """Average ranks (1-based) of each column of ``values`` (1-D or 2-D), ties sharing their mean rank."""
@@ -96,9 +95,9 @@ class PhaseSelection:
     tiers: list[int]              # DBSCAN tier of each candidate (0 = best tier), -1 below score_min
     pool: list[str]
     selected: list[str]
-    objective: float
+    objective: float              # rank R² of the selected combination
     n_combinations: int
-    dissertation_objective: float
+    dissertation_objective: float  # rank R² of the dissertation's state definition on the same data
     dissertation_scores: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -141,40 +140,51 @@ def score_tiers(scores: np.ndarray, cfg: SelectionConfig) -> np.ndarray:
     return np.array([remap[lab] for lab in labels], dtype=int)
 
 
-def objective(scores: np.ndarray, corr: np.ndarray) -> float:
-    """mRMR difference criterion on Spearman scores: mean relevance minus mean |ρ| over all ordered pairs."""
-    return float(scores.mean() - np.abs(corr).mean())
+def rank_r2(r: np.ndarray, corr: np.ndarray) -> float:
+    """R² of the duration's ranks on the features' ranks (linear), from Spearman correlations alone."""
+    c = np.nan_to_num(corr, nan=0.0)
+    np.fill_diagonal(c, 1.0)
+    try:
+        return float(np.clip(r @ np.linalg.solve(c, r), 0.0, 1.0))
+    except np.linalg.LinAlgError:
+        return float(np.clip(r @ np.linalg.lstsq(c, r, rcond=None)[0], 0.0, 1.0))
 
 
-def search(scores: np.ndarray, corr: np.ndarray, cfg: SelectionConfig) -> tuple[tuple[int, ...], float, int]:
-    """Best admissible combination of the pool (indices), its J, and how many combinations were scored.
+def bic(r2: float, size: int, n: int) -> float:
+    """Bayesian information criterion of a linear rank model with ``size`` inputs on ``n`` phases."""
+    return n * float(np.log(max(1.0 - r2, 1e-12))) + size * float(np.log(n))
+
+
+def search(r: np.ndarray, corr: np.ndarray, n: int, cfg: SelectionConfig
+           ) -> tuple[tuple[int, ...], float, float, int]:
+    """Best admissible combination of the pool: (indices, its rank R², its BIC, combinations scored).
 
     Depth-first over combinations in index order; a branch only grows by features compatible (|ρ| within
     ``redundancy_max``) with every member, so rejected pairs prune whole subtrees.
     """
-    k = scores.size
-    absc = np.abs(np.nan_to_num(corr, nan=0.0))
-    np.fill_diagonal(absc, 1.0)
-    compatible = absc <= cfg.redundancy_max
-    best: list = [(), -np.inf, 0]
+    k = r.size
+    c = np.nan_to_num(corr, nan=0.0)
+    np.fill_diagonal(c, 1.0)
+    compatible = np.abs(c) <= cfg.redundancy_max
+    r = np.nan_to_num(r, nan=0.0)
+    best: list = [(), 0.0, np.inf, 0]
 
-    def grow(members: list[int], rel_sum: float, red_sum: float, allowed: np.ndarray) -> None:
+    def grow(members: list[int], allowed: np.ndarray) -> None:
         for nxt in np.flatnonzero(allowed):
-            size = len(members) + 1
-            rel = rel_sum + scores[nxt]
-            red = red_sum + 1.0 + 2.0 * absc[nxt, members].sum()
-            j = rel / size - red / (size * size)
-            best[2] += 1
             combo = [*members, int(nxt)]
-            if j > best[1]:
-                best[0], best[1] = tuple(combo), float(j)
-            if size < cfg.max_size:
+            idx = np.array(combo)
+            r2 = rank_r2(r[idx], c[np.ix_(idx, idx)])
+            score = bic(r2, len(combo), n)
+            best[3] += 1
+            if score < best[2]:
+                best[0], best[1], best[2] = tuple(combo), r2, score
+            if len(combo) < cfg.max_size:
                 later = allowed.copy()
                 later[: nxt + 1] = False
-                grow(combo, rel, red, later & compatible[nxt])
+                grow(combo, later & compatible[nxt])
 
-    grow([], 0.0, 0.0, np.ones(k, dtype=bool))
-    return best[0], best[1], best[2]
+    grow([], np.ones(k, dtype=bool))
+    return best[0], best[1], best[2], best[3]
 
 
 def select_phase(table: PhaseTable, phase: str, cfg: SelectionConfig | None = None) -> PhaseSelection:
@@ -202,13 +212,14 @@ def select_phase(table: PhaseTable, phase: str, cfg: SelectionConfig | None = No
             break
     pool = sorted(pool, key=lambda i: -scores[i])[: cfg.pool_max]
     corr = spearman_matrix(x[:, pool])
-    combo, j, n = search(scores[pool], corr, cfg)
+    combo, j, _, n = search(signed[pool], corr, rows.size, cfg)
     selected = [cands[pool[i]].name for i in combo]
 
     reference = DISSERTATION_SS if phase == "SS" else DISSERTATION_DS
     name_to_i = {f.name: i for i, f in enumerate(cands)}
     ref_idx = [name_to_i[n_] for n_ in reference.names if n_ in name_to_i]
-    ref_j = objective(scores[ref_idx], spearman_matrix(x[:, ref_idx])) if ref_idx else float("nan")
+    ref_j = (rank_r2(np.nan_to_num(signed[ref_idx]), spearman_matrix(x[:, ref_idx])) if ref_idx
+             else float("nan"))
     return PhaseSelection(
         phase=phase, n_phases=int(rows.size), features=[f.name for f in cands],
         scores=[round(float(s), 6) for s in scores],
@@ -256,8 +267,8 @@ def plot_scores(result: dict[str, PhaseSelection], path: str | Path, top: int = 
 
 
 def markdown(result: dict[str, PhaseSelection]) -> str:
-    lines = ["| phase | selected features | score | state vector x (ours) | dissertation's x | J ours | "
-             "J dissertation's |", "|---|---|---|---|---|---|---|"]
+    lines = ["| phase | selected features | mean score | state vector x (ours) | dissertation's x | "
+             "rank R² ours | rank R² dissertation's |", "|---|---|---|---|---|---|---|"]
     for phase, sel in result.items():
         score = {f: s for f, s in zip(sel.features, sel.scores, strict=True)}
         feats = ", ".join(f"{f} ({score[f]:.2f})" for f in sel.selected)
