@@ -59,6 +59,27 @@ def _xml(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from ballu_rt.sim.study import SWEEPS, run_study
+
+    if args.list:
+        for sweep in SWEEPS:
+            print(f"{sweep.key}: {', '.join(str(v) for v in sweep.values)}\n    {sweep.why}")
+        return 0
+    if args.out is None:
+        raise BalluError("ballu-rt sim sweep needs --out DIR (or --list)")
+    params = None if args.param is None else [p for p in args.param if p != "none"]
+    starts = [None if s == "nominal" else int(s) for s in args.starts.split(",") if s]
+    study = run_study(args.robot, out_dir=args.out, params=params, starts=starts, duration_s=args.duration,
+                      base_overrides=_parse_overrides(args.set), progress=True)
+    base = {k: v for k, v in study["base"].items() if k != "runs"}
+    print(json.dumps({"robot": study["robot"], "base_overrides": study["base_overrides"], "base": base},
+                     indent=2))
+    files = "sweep.json, sweep.png" if study["sweeps"] else "sweep.json"
+    print(f"wrote {args.out}/{{{files}}}")
+    return 0
+
+
 def register(subparsers) -> None:
     sim = subparsers.add_parser("sim", help="MuJoCo simulator of BALLU")
     sub = sim.add_subparsers(dest="sim_command", metavar="SUBCOMMAND", required=True)
@@ -83,6 +104,27 @@ def register(subparsers) -> None:
     walk.add_argument("--no-video", action="store_true", help="skip the offscreen video")
     walk.add_argument("--fps", type=int, default=None, help="video frame rate (default 8)")
     walk.set_defaults(func=_walk)
+
+    sweep = sub.add_parser(
+        "sweep", help="sensitivity of the 2D pattern-generator gait to each estimated robot parameter"
+    )
+    sweep.add_argument("--robot", default="ballu2")
+    sweep.add_argument("--out", metavar="DIR", help="write sweep.json and sweep.png here")
+    sweep.add_argument(
+        "--param", action="append", default=None, metavar="KEY",
+        help="sweep only this parameter (repeatable; default: all, see --list; 'none' = the base only)",
+    )
+    sweep.add_argument(
+        "--starts", default="nominal,1,2,3",
+        help="start states: 'nominal' and/or seeds (default nominal,1,2,3)",
+    )
+    sweep.add_argument("--duration", type=float, default=30.0, metavar="S", help="per run (default 30)")
+    sweep.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE",
+        help="base overrides to study around (repeatable), e.g. --set drag.linear_coefficient_ns_per_m=0.3",
+    )
+    sweep.add_argument("--list", action="store_true", help="list the sweeps and their ranges, then exit")
+    sweep.set_defaults(func=_sweep)
 
     xml = sub.add_parser("xml", help="print the MJCF model generated from a robot file")
     xml.add_argument("--robot", default="ballu2")
