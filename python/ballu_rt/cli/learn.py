@@ -1,0 +1,119 @@
+"""`ballu-rt learn`: the data-driven controller of chapter 4, from nothing to a model file.
+
+    ballu-rt learn run --out out/learn              # collect, select, train (Table 4.2 grid), export, walk
+    ballu-rt learn run --out out/ci --grid ci --episodes 4 --episode-s 30
+    ballu-rt learn collect --out out/dataset.npz    # just the dataset
+    ballu-rt learn select --dataset out/dataset.npz --out out/selection
+    ballu-rt learn inspect out/learn/controller.npz # what a dataset or model file holds
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("learn", help="data-driven controller (chapter 4)")
+    sub = p.add_subparsers(dest="learn_command", metavar="STEP", required=True)
+
+    def collection_args(q: argparse.ArgumentParser) -> None:
+        q.add_argument("--seed", type=int, default=0, help="everything random derives from it (default 0)")
+        q.add_argument("--episodes", type=int, default=30, help="expert episodes (default 30)")
+        q.add_argument("--episode-s", type=float, default=60.0, help="sim seconds per episode (default 60)")
+        q.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+        q.add_argument("--robot", default="ballu2")
+
+    run = sub.add_parser("run", help="the whole pipeline: collect, select, train, export, walk check")
+    run.add_argument("--out", required=True, metavar="DIR")
+    collection_args(run)
+    run.add_argument("--grid", choices=["full", "ci"], default="full",
+                     help="Table 4.2's full grid (default) or the reduced CI grid")
+    run.add_argument("--dataset", metavar="FILE", help="reuse a collected dataset instead of collecting")
+    run.add_argument("--walk-check-s", type=float, default=40.0, help="2D walk of the result (0: skip)")
+    run.set_defaults(func=_run)
+
+    col = sub.add_parser("collect", help="collect an expert dataset (.npz)")
+    col.add_argument("--out", required=True, metavar="FILE")
+    collection_args(col)
+    col.set_defaults(func=_collect)
+
+    sel = sub.add_parser("select", help="state selection (§4.2) on a dataset: selection.json + Fig. 4.2")
+    sel.add_argument("--dataset", required=True, metavar="FILE")
+    sel.add_argument("--out", required=True, metavar="DIR")
+    sel.set_defaults(func=_select)
+
+    ins = sub.add_parser("inspect", help="summarize a dataset or a model file")
+    ins.add_argument("file")
+    ins.set_defaults(func=_inspect)
+
+
+def _collect_cfg(args: argparse.Namespace):
+    from ballu_rt.learn.collect import CollectConfig
+
+    return CollectConfig(episodes=args.episodes, episode_s=args.episode_s, seed=args.seed, robot=args.robot)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from ballu_rt.learn.pipeline import PipelineConfig, run
+
+    cfg = PipelineConfig(seed=args.seed, collect=_collect_cfg(args), full_grid=args.grid == "full",
+                         workers=args.workers, check_walk_s=args.walk_check_s)
+    report = run(args.out, cfg, dataset=args.dataset)
+    print(f"wrote {args.out}/report.md, controller.npz ({report['wall_s']} s)")
+    for ph, tr in report["training"].items():
+        b = tr["best"]
+        print(f"  {ph}: {report['selection'][ph]['selected']} test MSE {b['test_mse_s2']:.5f} s² "
+              f"(standardised {b['test_mse_std']:.3f}; dissertation {tr['dissertation_test_error']})")
+    if "walk_check" in report:
+        w = report["walk_check"]
+        print(f"  walk: {w['mean_forward_speed_after_12s_m_per_s']:.3f} m/s after 12 s, "
+              f"{w['sink_down_events']} sink-downs")
+    return 0
+
+
+def _collect(args: argparse.Namespace) -> int:
+    from ballu_rt.learn.collect import collect
+
+    ds = collect(_collect_cfg(args), workers=args.workers)
+    ds.save(args.out)
+    print(f"wrote {args.out}: {ds.summary()}")
+    return 0
+
+
+def _select(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ballu_rt.learn.dataset import Dataset
+    from ballu_rt.learn.segmentation import segment
+    from ballu_rt.learn.selection import markdown, plot_scores, select
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = select(segment(Dataset.load(args.dataset)))
+    (out / "selection.json").write_text(json.dumps({p: s.to_json() for p, s in result.items()}, indent=1))
+    plot_scores(result, out / "fig4_2_scores.png")
+    print(markdown(result))
+    return 0
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    with np.load(args.file, allow_pickle=False) as npz:
+        kind = "model" if "meta" in npz.files else "dataset"
+    if kind == "dataset":
+        from ballu_rt.learn.dataset import Dataset
+
+        ds = Dataset.load(args.file)
+        print(ds.summary())
+        print(json.dumps({k: ds.metadata.get(k) for k in ("seed", "robot", "versions", "mode")}, indent=1))
+    else:
+        from ballu_rt.control.duration_model import ControllerModel
+
+        cm = ControllerModel.load(args.file)
+        for ph, m in cm.models.items():
+            print(f"{ph}: layers {m.layer_sizes}, inputs {m.definition.names}, "
+                  f"state hash {m.definition.hash}, duration range {m.duration_range_s}")
+        print(json.dumps(cm.provenance, indent=1))
+    return 0
