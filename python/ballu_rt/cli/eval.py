@@ -1,0 +1,35 @@
+"""`ballu-rt eval`: chapter 4's experiments with a trained controller: Markdown + JSON report, plots.
+
+    ballu-rt eval --out out/eval --model out/learn/controller.npz
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("eval", help="chapter 4's experiments: report.md, report.json, figures")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--model", default="out/learn/controller.npz", help="model file from `ballu-rt learn run`")
+    p.add_argument("--duration", type=float, default=40.0, metavar="S", help="per run (default 40)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="start states (default 0 1 2)")
+    p.add_argument("--only", nargs="+", default=[], metavar="NAME", help="run only these experiments")
+    p.add_argument("--workers", type=int, default=None)
+    p.set_defaults(func=_eval)
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from ballu_rt.errors import BalluError
+    from ballu_rt.eval.experiments import EXPERIMENTS, EvalConfig
+    from ballu_rt.eval.report import evaluate
+
+    known = {e.name for e in EXPERIMENTS}
+    for name in args.only:
+        if name not in known:
+            raise BalluError(f"unknown experiment {name!r} (known: {', '.join(sorted(known))})")
+    cfg = EvalConfig(model=args.model, duration_s=args.duration, seeds=tuple(args.seeds),
+                     only=tuple(args.only))
+    report = evaluate(args.out, cfg, workers=args.workers)
+    print(f"wrote {args.out}/report.md ({len(report['runs'])} runs)")
+    return 0

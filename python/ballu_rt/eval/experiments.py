@@ -1,0 +1,201 @@
+"""Chapter 4's experiments (§4.5–4.6): the data-driven controller under nominal and changed conditions, and
+the pattern generator beside it, each run from several start states.
+
+Metrics per run (after the 12 s transient of §4.6.1 unless said otherwise):
+
+* mean forward speed, and the speed tracking error |v̄ − v_cmd| plus the RMS of the 1 s moving-average speed
+  minus the command;
+* pelvis height band (min / mean / max) and sink-down events (``ballu_rt.sim.metrics`` definition);
+* limit-cycle spread: the pelvis height at a Poincaré section — every apex of the pelvis (v_z crossing from
+  + to −) — its standard deviation and range (a perfect limit cycle has one apex height);
+* in 3D: lateral drift and heading change (the pattern generator "cannot walk straight", §4.6.3);
+* mean DS / SS durations (the mass changes should lengthen DS and shorten SS, §4.6.2.1).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ballu_rt.sim.metrics import STEADY_STATE_START_S
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    title: str
+    controller: str               # "data-driven" or "pattern"
+    mode: str = "2d"
+    speed_mps: float = 0.18
+    overrides: dict[str, str] = field(default_factory=dict)
+    dissertation: str = ""
+
+
+EXPERIMENTS: tuple[Experiment, ...] = (
+    Experiment("nominal_2d", "nominal, 0.18 m/s, 2D", "data-driven",
+               dissertation="stable periodic walking after a transient of ~12 s; pelvis 0.58–0.70 m; "
+                            "the limit "
+                            "cycle grows from rest and converges, with small fluctuations (Fig. 4.6, 4.7)"),
+    Experiment("nominal_3d", "nominal, 0.18 m/s, 3D", "data-driven", mode="3d",
+               dissertation="trained on 2D data only, it still walks straight in 3D: regulates Y and "
+                            "does not "
+                            "rotate about Z (§4.6.3)"),
+    Experiment("pelvis_mass", "pelvis mass +6.4 %", "data-driven", overrides={"pelvis.mass_kg": "+6.4%"},
+               dissertation="lower average height; shorter SS and longer DS than nominal; worse speed "
+                            "tracking; "
+                            "fails if increased further (Fig. 4.8 C, D)"),
+    Experiment("feet_mass", "feet mass +16.5 %", "data-driven", overrides={"feet.mass_kg": "+16.5%"},
+               dissertation="similar to the pelvis case although the increment is four times larger: "
+                            "weight on "
+                            "the feet is the better design (Fig. 4.8 E, F)"),
+    Experiment("slow", "commanded 0.10 m/s", "data-driven", speed_mps=0.10,
+               dissertation="tiny steps, feet close together, minimal SS; average height higher than nominal "
+                            "(Fig. 4.8 G, H)"),
+    Experiment("fast", "commanded 0.32 m/s", "data-driven", speed_mps=0.32,
+               dissertation="big steps, SS as long as it can; average height lower than nominal (Fig. "
+                            "4.8 I, J)"),
+    Experiment("pattern_2d", "pattern generator 0.94 s / 0.31 s, 2D", "pattern",
+               dissertation="cyclic but irregular motion; the two legs behave differently; stabilizes "
+                            "even from "
+                            "a disturbed start (Fig. 4.9–4.11)"),
+    Experiment("pattern_3d", "pattern generator 0.94 s / 0.31 s, 3D", "pattern", mode="3d",
+               dissertation="fails to stabilize in 3D: cannot walk straight, turns (Fig. 4.12, 4.13)"),
+)
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    model: str
+    duration_s: float = 40.0
+    seeds: tuple[int, ...] = (0, 1, 2)
+    robot: str = "ballu2"
+    only: tuple[str, ...] = ()
+
+
+def apex_heights(t: np.ndarray, z: np.ndarray, vz: np.ndarray, after_s: float) -> np.ndarray:
+    """Pelvis height at the Poincaré section v_z = 0 (crossing downward), after ``after_s``."""
+    cross = np.flatnonzero((vz[:-1] > 0) & (vz[1:] <= 0) & (t[1:] >= after_s))
+    # a crossing between samples i and i+1: interpolate z linearly at v_z = 0
+    w = vz[cross] / (vz[cross] - vz[cross + 1])
+    return z[cross] + w * (z[cross + 1] - z[cross])
+
+
+def run_one(exp: Experiment, cfg: EvalConfig, seed: int) -> dict[str, Any]:
+    """One run of one experiment: the sim's summary plus this chapter's metrics and the trace columns."""
+    from ballu_rt.control.data_driven import DataDrivenController
+    from ballu_rt.control.pattern import PatternGenerator
+    from ballu_rt.sim.metrics import summarize
+    from ballu_rt.sim.simulator import BalluSim
+    from ballu_rt.sim.walk import simulate
+
+    sim = BalluSim(cfg.robot, exp.mode, overrides=exp.overrides or None)
+    if exp.controller == "data-driven":
+        ctrl = DataDrivenController.from_file(cfg.model, exp.speed_mps, first_leg=("left", "right")[seed % 2])
+        controller = ctrl
+    else:
+        ctrl = None
+        gen = PatternGenerator(first_leg=("left", "right")[seed % 2])
+
+        def controller(t: float, obs: dict[str, float]) -> tuple[int, int]:
+            return gen(t)
+    trace = simulate(sim, controller, cfg.duration_s, seed=seed)
+    cols = trace.as_dict()
+    summary = summarize(cols, leg_length_m=sim.leg_length_m, mode=exp.mode)
+    t, x, z, vz = cols["time_s"], cols["p_c_x"], cols["p_c_z"], cols["v_c_z"]
+    steady = t >= STEADY_STATE_START_S
+    v_mean = summary["mean_forward_speed_after_12s_m_per_s"]
+    window = max(1, round(1.0 / trace.control_period_s))
+    v_avg = (x[window:] - x[:-window]) / (t[window:] - t[:-window])
+    v_avg = v_avg[t[window:] >= STEADY_STATE_START_S]
+    apex = apex_heights(t, z, vz, STEADY_STATE_START_S)
+    if ctrl is not None:
+        decisions = [d for d in ctrl.decisions if d.t_s >= STEADY_STATE_START_S]
+        durations = {ph: [d.duration_s for d in decisions if d.phase == ph] for ph in ("DS", "SS")}
+        fallbacks = ctrl.fallbacks
+    else:
+        durations = {"DS": [gen.rest_s], "SS": [gen.actuation_s]}
+        fallbacks = 0
+    metrics = {
+        "speed_mps": v_mean,
+        "speed_error_mps": abs(v_mean - exp.speed_mps) if v_mean is not None else None,
+        "speed_rms_error_mps": float(np.sqrt(np.mean((v_avg - exp.speed_mps) ** 2))) if v_avg.size else None,
+        "height_m": summary["pelvis_height_after_12s_m"],
+        "sink_downs": summary["sink_down_events"],
+        "apex_height_std_m": float(np.std(apex)) if apex.size > 1 else None,
+        "apex_height_range_m": float(np.ptp(apex)) if apex.size > 1 else None,
+        "apexes": int(apex.size),
+        "lateral_drift_m": summary.get("lateral_drift_m"),
+        "heading_change_deg": summary.get("heading_change_deg"),
+        "mean_ds_s": float(np.mean(durations["DS"])) if durations["DS"] else None,
+        "mean_ss_s": float(np.mean(durations["SS"])) if durations["SS"] else None,
+        "fallback_decisions": fallbacks,
+        "steady": bool(np.any(steady)),
+    }
+    keep = ("time_s", "p_c_x", "p_c_y", "p_c_z", "v_c_x", "v_c_z", "gamma_p", "cmd_L", "cmd_R")
+    return {"experiment": exp.name, "seed": seed, "metrics": metrics, "summary": summary,
+            "columns": {k: cols[k] for k in keep}}
+
+
+def _job(args: tuple[Experiment, EvalConfig, int]) -> dict[str, Any]:
+    return run_one(*args)
+
+
+def run_all(cfg: EvalConfig, workers: int | None = None, progress: bool = True) -> list[dict[str, Any]]:
+    """Every (experiment, seed) run, in parallel; results in experiment order, then seed order."""
+    from tqdm import tqdm
+
+    exps = [e for e in EXPERIMENTS if not cfg.only or e.name in cfg.only]
+    jobs = [(e, cfg, s) for e in exps for s in cfg.seeds]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+    results: list[dict[str, Any]] = []
+    with tqdm(total=len(jobs), desc="eval", unit="run", disable=not progress) as bar:
+        if workers == 1:
+            for job in jobs:
+                results.append(_job(job))
+                bar.update()
+        else:
+            import multiprocessing as mp
+
+            with mp.get_context("forkserver").Pool(workers) as pool:
+                for res in pool.imap_unordered(_job, jobs):
+                    results.append(res)
+                    bar.update()
+    order = {(e.name, s): i for i, (e, _, s) in enumerate(jobs)}
+    return sorted(results, key=lambda r: order[(r["experiment"], r["seed"])])
+
+
+def aggregate(results: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per experiment: mean and min/max over seeds of each scalar metric."""
+    out: dict[str, dict[str, Any]] = {}
+    for exp in EXPERIMENTS:
+        runs = [r for r in results if r["experiment"] == exp.name]
+        if not runs:
+            continue
+        agg: dict[str, Any] = {"experiment": asdict(exp), "seeds": [r["seed"] for r in runs]}
+        scalars = [k for k, v in runs[0]["metrics"].items() if k != "height_m" and not isinstance(v, bool)]
+        for k in scalars:
+            vals = [r["metrics"][k] for r in runs
+                    if isinstance(r["metrics"][k], int | float) and math.isfinite(r["metrics"][k])]
+            agg[k] = ({"mean": float(np.mean(vals)), "min": float(np.min(vals)), "max": float(np.max(vals))}
+                      if vals else None)
+        for part in ("min", "mean", "max"):
+            vals = [r["metrics"]["height_m"][part] for r in runs
+                    if r["metrics"]["height_m"][part] is not None]
+            agg[f"height_{part}_m"] = float(np.mean(vals)) if vals else None
+        agg["sink_downs_total"] = int(sum(r["metrics"]["sink_downs"] for r in runs))
+        out[exp.name] = agg
+    return out
+
+
+def write_results(results: list[dict[str, Any]], out: Path) -> Path:
+    """Every run's columns in one npz (for replotting without re-simulating)."""
+    arrays = {f"{r['experiment']}/seed{r['seed']}/{k}": np.asarray(v) for r in results
+              for k, v in r["columns"].items()}
+    path = out / "runs.npz"
+    np.savez_compressed(path, **arrays)
+    return path
