@@ -61,7 +61,7 @@ def test_search_rejects_redundant_pairs_and_matches_brute_force():
     y = base[:, 0] + 0.6 * base[:, 1] + 0.3 * base[:, 2] + 0.5 * rng.standard_normal(300)
     r, corr = spearman_with(x, y), spearman_matrix(x)
     cfg = SelectionConfig(max_size=5, redundancy_max=0.8)
-    combo, r2, score, _ = search(r, corr, 300, cfg)
+    combo, _r2, score, _ = search(r, corr, 300, cfg)
     assert not ({0, 4} <= set(combo))
     import itertools
     best = min((bic(rank_r2(r[list(c)], corr[np.ix_(c, c)]), len(c), 300), c)

@@ -160,6 +160,10 @@ class DataDrivenController:
 
     def _decide(self, phase: str) -> tuple[float, str, tuple[float, ...]]:
         fallback = self._fallback(phase)
+        now = self._boundaries[-1].state
+        for var in self.required_variables:   # a broken estimate anywhere: trust neither network
+            if var in now and not math.isfinite(now[var]):
+                return fallback, f"fallback: {var} is not finite", ()
         try:
             x = self.inputs(phase)
         except KeyError as err:
