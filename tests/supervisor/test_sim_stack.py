@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from ballu_rt.log import read_log
-from ballu_rt.supervisor import paths
 
 from .conftest import pid_alive, wait_for
 
@@ -26,8 +25,8 @@ def observation(run_dir: Path) -> np.ndarray:
 
 def test_twenty_simulated_seconds_log_everything_walk_and_repeat(launch_file) -> None:
     runs = []
-    for _ in range(2):
-        up = launch_file("config/sim.yaml", ["--duration", "20"], wait=False)
+    for extra in ([], ["--no-after-stop"]):  # the plots and the video once are enough
+        up = launch_file("config/sim.yaml", ["--duration", "20", *extra], wait=False)
         assert up.wait_exit(timeout_s=300) == 0, up.output()
         runs.append(up)
     log = read_log(runs[0].run_dir / "log")
@@ -60,7 +59,7 @@ def test_lockstep_matches_the_in_process_simulation(launch_file) -> None:
     from ballu_rt.sim.simulator import BalluSim
     from ballu_rt.sim.walk import simulate
 
-    up = launch_file("config/sim.yaml", ["--duration", "3"], wait=False)
+    up = launch_file("config/sim.yaml", ["--duration", "3", "--no-after-stop"], wait=False)
     assert up.wait_exit(timeout_s=300) == 0, up.output()
     obs = observation(up.run_dir)
     # On the bus, time is integer nanoseconds (the clock channel): give the in-process controller the same.
@@ -72,7 +71,7 @@ def test_lockstep_matches_the_in_process_simulation(launch_file) -> None:
 
 
 def test_kill9_of_the_controller_is_restarted_and_the_stack_carries_on(launch_file) -> None:
-    up = launch_file("config/sim.yaml")
+    up = launch_file("config/sim.yaml", ["--no-after-stop"])
     ctrl = up.wait_state("controller", "running")
     up.wait_state("sim_bridge", "running")
     wait_for(lambda: (up.status()["sim_time_s"] or 0) > 1.0, what="the simulation to run")
@@ -107,8 +106,8 @@ def test_sigkill_of_the_supervisor_leaves_a_segment_the_next_up_cleans(launch_fi
     segment = Path(f"/dev/shm/ballu.{up.namespace}")
     assert segment.exists()  # nobody could remove it...
     wait_for(lambda: not any(pid_alive(p) for p in pids), what="the nodes to die with their supervisor")
-    again = launch_file("config/sim.yaml", ["--duration", "1"], namespace=up.namespace, wait=False)
+    again = launch_file("config/sim.yaml", ["--duration", "1", "--no-after-stop"], namespace=up.namespace,
+                        wait=False)
     assert again.wait_exit(timeout_s=300) == 0, again.output()
     assert "left by a supervisor that did not stop cleanly: replacing it" in again.output()
     assert not segment.exists()
-    assert not paths.socket_path(up.namespace).exists() or True  # socket lives in the test's runtime dir

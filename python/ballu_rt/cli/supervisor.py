@@ -23,6 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="stop after S seconds of the launch file's clock (simulated seconds for clock: sim)")
     p.add_argument("--check", action="store_true", help="only validate the launch file and print the plan")
     p.add_argument("--no-progress", action="store_true", help="no progress bar for --duration")
+    p.add_argument("--no-after-stop", action="store_true", help="skip the launch file's after_stop commands")
     p.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors")
     p.set_defaults(func=_up)
 
@@ -78,7 +79,7 @@ def _up(args: argparse.Namespace) -> int:
 
     _setup_logging(args.quiet)
     sup = Supervisor(cfg, namespace=args.namespace, run_dir=args.run_dir, duration_s=args.duration,
-                     progress=not args.no_progress)
+                     progress=not args.no_progress, after_stop=not args.no_after_stop)
     return sup.run()
 
 

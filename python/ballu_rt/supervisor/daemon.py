@@ -124,11 +124,12 @@ def make_run_dir(cfg: LaunchConfig, run_dir: str | Path | None) -> Path:
 
 class Supervisor:
     def __init__(self, cfg: LaunchConfig, *, namespace: str | None = None, run_dir: str | Path | None = None,
-                 duration_s: float | None = None, progress: bool = True) -> None:
+                 duration_s: float | None = None, progress: bool = True, after_stop: bool = True) -> None:
         self.cfg = cfg
         self.namespace = namespace or cfg.namespace
         self.duration_s = duration_s
         self.progress = progress
+        self.after_stop = after_stop
         self._run_dir_arg = run_dir
         self.run_dir: Path | None = None
         self.procs: list[SupervisedProcess] = []
@@ -392,7 +393,7 @@ class Supervisor:
             p.poll(time.monotonic())
 
     def _run_after_stop(self) -> None:
-        if not self.cfg.after_stop or self.run_dir is None:
+        if not self.cfg.after_stop or self.run_dir is None or not self.after_stop:
             return
         log_path = self.run_dir / "proc" / "after_stop.log"
         log_path.parent.mkdir(parents=True, exist_ok=True)
