@@ -1,8 +1,8 @@
 """The project's error vocabulary.
 
 Every error a user can fix (bad config, schema mismatch, a channel already written by a live process, ...)
-derives from ``BalluError``. The CLI prints such errors as one line and exits with status 2; anything else is a
-bug and keeps its traceback.
+derives from ``BalluError``. The CLI prints such errors as one line and exits with status 2; anything else is
+a bug and keeps its traceback.
 """
 
 from __future__ import annotations

@@ -1,8 +1,9 @@
 """The `ballu-rt` command line: one entry point, one subcommand module per layer.
 
 Every module of this package that defines ``register(subparsers)`` adds its subcommand(s) and sets ``func`` on
-each parser; modules are found by name, so adding a layer's commands never edits this file. Heavy dependencies are imported inside the handlers, so ``ballu-rt --help`` stays fast
-and works on the robot without MuJoCo or torch.
+each parser; modules are found by name, so adding a layer's commands never edits this file. Heavy dependencies
+are imported inside the handlers, so ``ballu-rt --help`` stays fast and works on the robot without MuJoCo or
+torch.
 """
 
 from __future__ import annotations

@@ -88,7 +88,8 @@ def _make_loader(path: str) -> type[yaml.SafeLoader]:
                 key = loader.construct_object(key_node, deep=True)
                 line = key_node.start_mark.line + 1
                 if not isinstance(key, str | int | float | bool):
-                    raise ConfigError("mapping keys must be scalars", path=path, line=line, key=keypath or None)
+                    raise ConfigError("mapping keys must be scalars", path=path, line=line,
+                                      key=keypath or None)
                 if key in out:
                     raise ConfigError(f"duplicate key (first at line {out.key_lines[key]})", path=path,
                                       line=line, key=out.child_path(str(key)))
@@ -115,7 +116,7 @@ def _make_loader(path: str) -> type[yaml.SafeLoader]:
 def parse_yaml(text: str, path: str = "<string>") -> Any:
     """Parse YAML text into LocatedDict / LocatedList / scalars; syntax errors become ConfigError."""
     try:
-        return yaml.load(text, Loader=_make_loader(path))  # noqa: S506 - SafeLoader subclass
+        return yaml.load(text, Loader=_make_loader(path))  # a SafeLoader subclass
     except yaml.MarkedYAMLError as err:
         mark = err.problem_mark or err.context_mark
         line = mark.line + 1 if mark is not None else None
