@@ -33,7 +33,7 @@ def test_collection_is_deterministic_and_carries_its_metadata():
 
 @pytest.mark.slow
 def test_pipeline_collects_selects_trains_exports_and_walks(tmp_path):
-    cfg = PipelineConfig(seed=0, collect=CollectConfig(episodes=4, episode_s=30.0, seed=0), full_grid=False,
+    cfg = PipelineConfig(seed=0, collect=CollectConfig(episodes=4, episode_s=30.0, seed=0), grid="ci",
                          workers=2, check_walk_s=30.0)
     report = run(tmp_path, cfg, progress=False)
     for name in ("dataset.npz", "controller.npz", "selection.json", "fig4_2_scores.png",

@@ -23,8 +23,8 @@ FEATURES = ["t_phase[-2]", "p_cz[in]", "p_cz[out]", "v_cx[in]", "v_cx[out]"]
 
 def test_table_4_2_grid():
     assert LEARNING_RATES[0] == 1e-4 and LEARNING_RATES[-1] == 1e-2 and 2e-3 in LEARNING_RATES
-    assert len(grid(full=True)) == 4 * 8 * len(LEARNING_RATES)
-    assert len(grid(full=False)) == 8
+    assert len(grid("full")) == 4 * 8 * len(LEARNING_RATES) == 608
+    assert len(grid("medium")) == 100 and len(grid("ci")) == 8
 
 
 def test_split_is_70_15_15_and_disjoint():
@@ -98,7 +98,7 @@ def test_model_file_from_another_state_definition_is_refused(trained, tmp_path):
 
 def test_grid_search_two_workers_ranks_by_validation(trained):
     _, _, x, y, split, *_ = trained
-    results = grid_search(x, y, split, "DS", grid(full=False, seed=0), workers=2, progress=False)
+    results = grid_search(x, y, split, "DS", grid("ci", seed=0), workers=2, progress=False)
     assert len(results) == 8
     vals = [r.val_mse_std for r in results]
     assert vals == sorted(vals)

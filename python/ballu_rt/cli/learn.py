@@ -27,8 +27,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run = sub.add_parser("run", help="the whole pipeline: collect, select, train, export, walk check")
     run.add_argument("--out", required=True, metavar="DIR")
     collection_args(run)
-    run.add_argument("--grid", choices=["full", "ci"], default="full",
-                     help="Table 4.2's full grid (default) or the reduced CI grid")
+    run.add_argument("--grid", choices=["full", "medium", "ci"], default="full",
+                     help="Table 4.2's full grid (608 per phase, default), medium (100) or ci (8)")
     run.add_argument("--dataset", metavar="FILE", help="reuse a collected dataset instead of collecting")
     run.add_argument("--walk-check-s", type=float, default=40.0, help="2D walk of the result (0: skip)")
     run.set_defaults(func=_run)
@@ -57,7 +57,7 @@ def _collect_cfg(args: argparse.Namespace):
 def _run(args: argparse.Namespace) -> int:
     from ballu_rt.learn.pipeline import PipelineConfig, run
 
-    cfg = PipelineConfig(seed=args.seed, collect=_collect_cfg(args), full_grid=args.grid == "full",
+    cfg = PipelineConfig(seed=args.seed, collect=_collect_cfg(args), grid=args.grid,
                          workers=args.workers, check_walk_s=args.walk_check_s)
     report = run(args.out, cfg, dataset=args.dataset)
     print(f"wrote {args.out}/report.md, controller.npz ({report['wall_s']} s)")

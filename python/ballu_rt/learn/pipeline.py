@@ -27,20 +27,20 @@ class PipelineConfig:
     seed: int = 0
     collect: CollectConfig = field(default_factory=CollectConfig)
     selection: SelectionConfig = field(default_factory=SelectionConfig)
-    full_grid: bool = True
+    grid: str = "full"
     workers: int | None = None
     check_walk_s: float = 40.0
     check_speed_mps: float = 0.18
 
 
-def train_phase(table: PhaseTable, definition: StateDefinition, seed: int, full_grid: bool,
+def train_phase(table: PhaseTable, definition: StateDefinition, seed: int, grid_kind: str,
                 workers: int | None, progress: bool) -> dict[str, Any]:
     """Grid search for one phase's network; returns the best model, its normaliser and every result."""
     from ballu_rt.learn.training import fit, grid, grid_search, split_indices
 
     x, y, _ = table.matrix(definition.features, definition.phase)
     split = split_indices(len(y), seed)
-    configs = grid(full=full_grid, seed=seed)
+    configs = grid(grid_kind, seed=seed)
     t0 = time.perf_counter()
     results = grid_search(x, y, split, definition.phase, configs, workers=workers, progress=progress)
     wall = time.perf_counter() - t0
@@ -115,7 +115,7 @@ def run(out_dir: str | Path, cfg: PipelineConfig, dataset: str | Path | None = N
     baseline: dict[str, dict[str, Any]] = {}
     for phase in PHASES:
         definition = selection[phase].definition
-        trained[phase] = train_phase(table, definition, cfg.seed, cfg.full_grid, cfg.workers, progress)
+        trained[phase] = train_phase(table, definition, cfg.seed, cfg.grid, cfg.workers, progress)
         (out / f"grid_{phase}.json").write_text(json.dumps([r.to_json() for r in trained[phase]["results"]]))
         # the dissertation's state definition, trained with the same hyperparameters, for comparison
         from ballu_rt.learn.training import fit, split_indices
@@ -133,7 +133,7 @@ def run(out_dir: str | Path, cfg: PipelineConfig, dataset: str | Path | None = N
                                                       "versions": ds.metadata.get("versions")})
     cm.save(out / "controller.npz")
     report["training"] = {
-        ph: {"best": tr["best"].to_json(), "grid_size": len(tr["results"]),
+        ph: {"best": tr["best"].to_json(), "grid": cfg.grid, "grid_size": len(tr["results"]),
              "grid_wall_s": round(tr["wall_s"], 1),
              "dissertation_state_same_hyperparameters": baseline[ph],
              "dissertation_test_error": DISSERTATION_TEST_MSE[ph]}
@@ -183,7 +183,8 @@ def report_markdown(report: dict[str, Any], selection) -> str:
                      f"{b['best_epoch']} | "
                      f"{b['test_mse_s2']:.5f} | {b['test_mse_std']:.4f} | {ref['test_mse_std']:.4f} | "
                      f"{tr['dissertation_test_error']} |")
-    lines += ["", "Grid: " + ", ".join(f"{ph} {tr['grid_size']} trainings in {tr['grid_wall_s']} s"
+    lines += ["", "Grid: " + ", ".join(f"{ph} {tr['grid']} grid, {tr['grid_size']} trainings in "
+                                       f"{tr['grid_wall_s']} s"
                                        for ph, tr in report["training"].items()),
               "", "The dissertation's 0.7222 / 0.2177 give no unit; read as errors of a standardised target "
               "they are comparable to the standardised column (the fraction of the duration's variance left "

@@ -28,8 +28,14 @@ HIDDEN_UNITS = tuple(2**k for k in range(8))
 LEARNING_RATES = (*(round(m * 10.0**e, 12) for e in (-4, -3) for m in range(1, 10)), 1e-2)
 """Table 4.2's candidates: {1, 2, 3, 4} layers × {2⁰ … 2⁷} units × {1e-4, 2e-4, …, 9e-4, 1e-3, …,
 1e-2}."""
-CI_GRID = {"hidden_layers": (1, 3), "hidden_units": (8, 32), "learning_rates": (2e-3, 5e-3)}
-"""A reduced grid for tests and CI: 8 trainings per phase, still spanning depth, width and rate."""
+GRIDS = {
+    "full": {"hidden_layers": HIDDEN_LAYERS, "hidden_units": HIDDEN_UNITS, "learning_rates": LEARNING_RATES},
+    "medium": {"hidden_layers": HIDDEN_LAYERS, "hidden_units": (4, 8, 16, 32, 64),
+               "learning_rates": (5e-4, 1e-3, 2e-3, 5e-3, 1e-2)},
+    "ci": {"hidden_layers": (1, 3), "hidden_units": (8, 32), "learning_rates": (2e-3, 5e-3)},
+}
+"""Table 4.2's full grid (608 trainings per phase); a medium one (100: every depth, the useful widths and
+rates around the dissertation's 3 × 8 at 2e-3) for a shared 2-core machine; a CI one (8)."""
 
 
 @dataclass(frozen=True)
@@ -180,11 +186,12 @@ def _run_one(cfg: TrainConfig) -> TrainResult:
     return result
 
 
-def grid(full: bool = True, seed: int = 0, **overrides: Any) -> list[TrainConfig]:
-    """Table 4.2's grid (``full``) or the CI grid, as TrainConfigs."""
-    g = {"hidden_layers": HIDDEN_LAYERS, "hidden_units": HIDDEN_UNITS, "learning_rates": LEARNING_RATES}
-    if not full:
-        g = dict(CI_GRID)
+def grid(kind: str = "full", seed: int = 0, **overrides: Any) -> list[TrainConfig]:
+    """The configurations of grid ``kind`` (``GRIDS``: "full" = Table 4.2, "medium", "ci")."""
+    if kind not in GRIDS:
+        from ballu_rt.errors import BalluError
+        raise BalluError(f"unknown grid {kind!r} (known: {', '.join(GRIDS)})")
+    g = GRIDS[kind]
     return [TrainConfig(hl, hu, lr, seed=seed, **overrides)
             for hl in g["hidden_layers"] for hu in g["hidden_units"] for lr in g["learning_rates"]]
 
