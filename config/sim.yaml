@@ -21,7 +21,7 @@ processes:
   logger:
     module: ballu_rt.nodes.logger
     args: [--tick-after, controller, --out, "{run_dir}/log"]
-    reads: [clock, sim_observation, sim_truth, knee_cmd, imu, joint_enc, tof, sim_qpos, sim_info]
+    reads: [clock, sim_observation, sim_truth, knee_cmd, imu, joint_enc, tof, sim_qpos, sim_info, events]
   controller:
     module: ballu_rt.nodes.controller
     rate_hz: 100

@@ -153,3 +153,13 @@ def test_channels_file_errors_point_into_that_file(tmp_path: Path) -> None:
 def test_missing_channel_table(tmp_path: Path) -> None:
     err = error_of(tmp_path, "namespace: test\nchannels: nope.yaml\nprocesses:\n  a: {command: [true]}\n")
     assert (err.line, err.key) == (2, "channels") and "channel table not found" in str(err)
+
+
+def test_the_supervisor_writes_events_unless_a_process_claims_them(tmp_path: Path) -> None:
+    channels = CHANNELS + "  events: {kind: stream, capacity: 16, fields: {t_ns: int64}}\n"
+    reader = "  r:\n    command: [sleep, '1']\n    heartbeat: false\n    reads: [events]\n"
+    cfg = load_launch(write(tmp_path, CH + reader, channels=channels))
+    assert cfg.supervisor_writes_events  # read, and nobody else writes it: the supervisor's log lines
+    claim = "  w:\n    command: [sleep, '1']\n    heartbeat: false\n    writes: [events]\n"
+    cfg = load_launch(write(tmp_path, CH + reader + claim, channels=channels))
+    assert not cfg.supervisor_writes_events

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from ballu_rt.log import read_log
+from ballu_rt.log.summary import event_lines
 
 from .conftest import pid_alive, wait_for
 
@@ -93,6 +94,8 @@ def test_kill9_of_the_controller_is_restarted_and_the_stack_carries_on(launch_fi
     up.cli("stop", "-n", up.namespace)
     assert up.wait_exit(timeout_s=120) == 0
     obs = observation(up.run_dir)
+    events = "\n".join(event_lines(read_log(up.run_dir / "log")))
+    assert "controller: killed by SIGKILL" in events and "stopping: `ballu-rt stop`" in events
     # The bridge waited for the new controller: simulated time has no hole.
     assert np.array_equal(np.diff(obs["sim_time_ns"]), np.full(len(obs) - 1, 10_000_000))
     assert not Path(f"/dev/shm/ballu.{up.namespace}").exists()

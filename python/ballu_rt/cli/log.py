@@ -13,6 +13,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("paths", nargs="+", metavar="PATH", help=".mcap files or folders of them (rotated files)")
     q.set_defaults(func=_info)
 
+    q = log_sub.add_parser("events", help="the events channel as text (the supervisor's messages, ...)")
+    q.add_argument("paths", nargs="+", metavar="PATH", help=".mcap files or folders of them")
+    q.set_defaults(func=_events)
+
     q = log_sub.add_parser("plot", help="plots of a run from its log (PNG files)")
     q.add_argument("paths", nargs="+", metavar="PATH", help=".mcap files or folders of them")
     q.add_argument("-o", "--out", default=None, help="output folder (default: <first path's folder>/plots)")
@@ -26,6 +30,18 @@ def _info(args: argparse.Namespace) -> int:
     from ballu_rt.log.summary import format_summary
 
     print(format_summary(read_log(args.paths)))
+    return 0
+
+
+def _events(args: argparse.Namespace) -> int:
+    from ballu_rt.errors import BalluError
+    from ballu_rt.log.reader import read_log
+    from ballu_rt.log.summary import event_lines
+
+    lines = event_lines(read_log(args.paths, channels=None))
+    if not lines:
+        raise BalluError("the log has no events channel (log 'events' too)")
+    print("\n".join(lines))
     return 0
 
 

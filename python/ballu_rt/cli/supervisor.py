@@ -57,9 +57,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _setup_logging(quiet: bool) -> None:
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("%(asctime)s.%(msecs)03d supervisor: %(message)s", "%H:%M:%S"))
-    logger = logging.getLogger("ballu_rt.supervisor")
+    handler.setLevel(logging.WARNING if quiet else logging.INFO)  # quiet on the console only: the run's
+    logger = logging.getLogger("ballu_rt.supervisor")             # supervisor.log and events keep it all
     logger.handlers[:] = [handler]
-    logger.setLevel(logging.WARNING if quiet else logging.INFO)
+    logger.setLevel(logging.INFO)
     logger.propagate = False
 
 

@@ -39,6 +39,24 @@ def summarize(log: Log) -> list[ChannelSummary]:
     return out
 
 
+SEVERITIES = ("debug", "info", "warning", "error")
+
+
+def event_lines(log: Log) -> list[str]:
+    """The ``events`` channel as text lines: bus time (s from the log's first record), severity, text."""
+    if "events" not in log.channels:
+        return []
+    starts = [int(c.t_ns[0]) for c in log.channels.values() if len(c)]
+    t0 = min(starts)
+    out = []
+    ch = log.channels["events"]
+    for rec, t in zip(ch.records, ch.t_ns, strict=True):
+        text = bytes(rec["text"].astype("uint8")).split(b"\0", 1)[0].decode(errors="replace")
+        severity = SEVERITIES[int(rec["severity"])] if int(rec["severity"]) < len(SEVERITIES) else "?"
+        out.append(f"{(int(t) - t0) * 1e-9:9.3f}  {severity:<7}  pid {int(rec['source_pid'])}  {text}")
+    return out
+
+
 def format_summary(log: Log) -> str:
     lines = []
     for f in log.files:

@@ -377,6 +377,11 @@ class Node:
                         w.close()
                     if node._hb_writer is not None:
                         node._hb_writer.close()
+                    # Exiting already: a late SIGTERM (the supervisor stopping the run just as the node
+                    # ended by itself) must not turn the clean exit into "killed by SIGTERM" while Python
+                    # shuts down and has dropped its handlers.
+                    for s in (signal.SIGTERM, signal.SIGINT):
+                        signal.signal(s, signal.SIG_IGN)
             return 0
         except BalluError as err:
             print(f"{args.name}: error: {err}", file=sys.stderr)

@@ -42,6 +42,8 @@ from ballu_rt.errors import ConfigError
 from ballu_rt.supervisor.restart_policy import Policy, RestartPolicy
 
 NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
+EVENTS_CHANNEL = "events"   # written by the supervisor unless a process or an outside writer claims it
+SUPERVISOR = "<supervisor>"
 CLOCKS = ("wall", "sim")
 # Placeholders allowed in args, command and env values; filled in when the run starts.
 PLACEHOLDERS = frozenset({"run_dir", "namespace", "config_dir", "python", "name"})
@@ -116,6 +118,7 @@ class LaunchConfig:
     external_writers: tuple[str, ...]
     processes: tuple[ProcessSpec, ...]  # in start order
     after_stop: tuple[AfterStop, ...]
+    supervisor_writes_events: bool = False
 
     def process(self, name: str) -> ProcessSpec:
         for p in self.processes:
@@ -419,6 +422,9 @@ def load_launch(path: str | Path) -> LaunchConfig:
             if ch in external:
                 raise procs[spec.name]["writes"].error(i, f"channel {ch!r} is listed in external_writers")
             writer_of[ch] = spec.name
+    if channels is not None and EVENTS_CHANNEL in channels and EVENTS_CHANNEL not in writer_of \
+            and EVENTS_CHANNEL not in external:
+        writer_of[EVENTS_CHANNEL] = SUPERVISOR  # the supervisor's own log lines (process starts, exits, ...)
     for spec in specs.values():
         for i, ch in enumerate(spec.reads):
             if ch not in writer_of and ch not in external:
@@ -458,4 +464,5 @@ def load_launch(path: str | Path) -> LaunchConfig:
         channel_names=tuple(sorted(channels or ())), clock=clock,
         run_dir=doc.get_typed("run_dir", str, f"out/{namespace}"),
         stop_timeout_s=_positive(doc, "stop_timeout_s", 5.0), external_writers=external,
-        processes=tuple(_start_order(procs, specs)), after_stop=tuple(after_stop))
+        processes=tuple(_start_order(procs, specs)), after_stop=tuple(after_stop),
+        supervisor_writes_events=writer_of.get(EVENTS_CHANNEL) == SUPERVISOR)

@@ -23,7 +23,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from ballu_rt.errors import BalluError
 from ballu_rt.node import heartbeat as hb
@@ -58,6 +58,7 @@ class RunBus:
         self._heartbeats = {name: self.bus.reader(hb.heartbeat_channel(name)) for name in cfg.names
                             if cfg.process(name).heartbeat}
         self._clock = self.bus.reader("clock") if "clock" in cfg.channel_names else None
+        self.events = EventWriter(self.bus.writer("events")) if cfg.supervisor_writes_events else None
 
     def heartbeat(self, name: str) -> Any | None:
         """The latest heartbeat sample of a node (record, seq, t_ns), or None."""
@@ -73,10 +74,48 @@ class RunBus:
     def remove(self) -> None:
         from ballu_rt.bus import Bus
 
+        if self.events is not None:
+            self.events.close()
+            self.events = None
         self._heartbeats.clear()
         self._clock = None
         del self.bus
         Bus.remove(self.namespace)
+
+
+class EventWriter(logging.Handler):
+    """The supervisor's log lines onto the ``events`` channel, so that a log of the run holds them too."""
+
+    CODE = 1  # events code of a supervisor log line
+    SEVERITY: ClassVar[dict[int, int]] = {logging.DEBUG: 0, logging.INFO: 1, logging.WARNING: 2,
+                                          logging.ERROR: 3}
+
+    def __init__(self, writer: Any) -> None:
+        super().__init__(logging.INFO)
+        self.writer = writer
+        self.record = writer.new_record()
+        self.size = self.record["text"].shape[0]
+        log.addHandler(self)
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            # Cut to the field, on a character boundary.
+            text = record.getMessage().encode()[:self.size].decode(errors="ignore").encode()
+            r = self.record
+            r["t_ns"] = time.monotonic_ns()
+            r["source_pid"] = os.getpid()
+            r["severity"] = self.SEVERITY.get(record.levelno, 3 if record.levelno > logging.ERROR else 1)
+            r["code"] = self.CODE
+            r["text"] = 0
+            r["text"][:len(text)] = list(text)
+            self.writer.write(r)
+        except Exception:  # logging must never break the supervisor
+            self.handleError(record)
+
+    def close(self) -> None:
+        log.removeHandler(self)
+        self.writer.close()
+        super().close()
 
 
 def build_channel_table(cfg: LaunchConfig) -> Any:
