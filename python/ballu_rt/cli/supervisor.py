@@ -122,7 +122,8 @@ def format_status(st: dict[str, Any]) -> str:
     sim = f", sim time {st['sim_time_s']:.2f} s" if st.get("sim_time_s") is not None else ""
     lines = [f"namespace {st['namespace']} (supervisor pid {st['pid']}, up {st['uptime_s']:.0f} s{sim}"
              f"{', STOPPING' if st['stopping'] else ''})  run dir {st['run_dir']}"]
-    header = ("PROCESS", "PID", "STATE", "RESTARTS", "RATE", "OVERRUNS", "JITTER p99", "HEARTBEAT", "NOTE")
+    header = ("PROCESS", "PID", "STATE", "RESTARTS", "RATE (wall)", "OVERRUNS", "JITTER p99", "HEARTBEAT",
+              "NOTE")
     rows = [header]
     for p in st["processes"]:
         rate = "-"

@@ -286,7 +286,7 @@ class Node:
                 tick = Tick(self.stats.loops, t_ns * 1e-9, t_ns, time.monotonic_ns(), period_ns * 1e-9)
                 self.step(tick)
                 end = time.monotonic_ns()
-                late = t_ns - next_ns
+                late = t_ns - next_ns if period_ns else 0  # every tick: never late
                 self.stats.record(late, end - tick.wall_ns, end, bool(period_ns) and late >= period_ns)
                 if period_ns:
                     next_ns += period_ns

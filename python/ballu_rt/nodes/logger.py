@@ -79,7 +79,9 @@ class LoggerNode(Node):
 
     def run(self) -> None:
         # On simulated time: every clock tick, so that no latest record is overwritten unseen.
-        self.run_fixed_rate(0.0 if self.clock == "sim" else (self.rate_hz or 50.0), self.clock)
+        if self.clock == "sim":
+            self.rate_hz = 0.0
+        self.run_fixed_rate(self.rate_hz or 0.0, self.clock)
 
     def drain(self) -> None:
         for name, reader in self.readers:
