@@ -82,7 +82,10 @@ class SelectionConfig:
     pool_min: int = 12            # expand tiers until the pool holds at least this many features ...
     pool_max: int = 18            # ... but never more than this (the best-scored ones of the last tier)
     max_size: int = 8             # largest combination searched
-    redundancy_max: float = 0.8   # two features correlated beyond this never appear together
+    redundancy_max: float = 0.9   # two features correlated beyond this never appear together
+    extend: bool = True           # after the pool search, add lower-tier features ...
+    min_r2_gain: float = 0.01     # ... each explaining at least this much more of the rank variance ...
+    max_features: int = 10        # ... up to this many features in all (a compact state, §4.2)
 
 
 @dataclass
@@ -187,6 +190,33 @@ def search(r: np.ndarray, corr: np.ndarray, n: int, cfg: SelectionConfig
     return best[0], best[1], best[2], best[3]
 
 
+def extend_forward(chosen: list[int], others: list[int], signed: np.ndarray, x: np.ndarray, n: int,
+                   cfg: SelectionConfig, r2: float, score: float) -> tuple[list[int], float, float]:
+    """Forward steps from the pool's best combination over every relevant feature: add the one that lowers
+    the BIC most (and is not redundant with a chosen one) while it adds at least ``min_r2_gain`` of rank R²,
+    up to ``max_features``. Catches features that score low alone but explain what the chosen ones leave
+    (e.g. an exit value beside its entry value)."""
+    chosen = list(chosen)
+    while len(chosen) < cfg.max_features:
+        best = None
+        for k in others:
+            if k in chosen:
+                continue
+            idx = [*chosen, k]
+            c = spearman_matrix(x[:, idx])
+            if np.any(np.abs(np.nan_to_num(c[-1, :-1])) > cfg.redundancy_max):
+                continue
+            cand_r2 = rank_r2(np.nan_to_num(signed[idx]), c)
+            cand = bic(cand_r2, len(idx), n)
+            if cand < score and cand_r2 - r2 >= cfg.min_r2_gain and (best is None or cand < best[2]):
+                best = (k, cand_r2, cand)
+        if best is None:
+            break
+        chosen.append(best[0])
+        r2, score = best[1], best[2]
+    return chosen, r2, score
+
+
 def select_phase(table: PhaseTable, phase: str, cfg: SelectionConfig | None = None) -> PhaseSelection:
     cfg = cfg or SelectionConfig()
     variables = [v for v in table.dataset.variables if v not in NOT_CANDIDATES]
@@ -212,8 +242,12 @@ def select_phase(table: PhaseTable, phase: str, cfg: SelectionConfig | None = No
             break
     pool = sorted(pool, key=lambda i: -scores[i])[: cfg.pool_max]
     corr = spearman_matrix(x[:, pool])
-    combo, j, _, n = search(signed[pool], corr, rows.size, cfg)
-    selected = [cands[pool[i]].name for i in combo]
+    combo, j, score, n = search(signed[pool], corr, rows.size, cfg)
+    chosen = [pool[i] for i in combo]
+    if cfg.extend:
+        chosen, j, score = extend_forward(chosen, [int(i) for i in relevant if i not in chosen], signed,
+                                          x, rows.size, cfg, j, score)
+    selected = [cands[i].name for i in chosen]
 
     reference = DISSERTATION_SS if phase == "SS" else DISSERTATION_DS
     name_to_i = {f.name: i for i, f in enumerate(cands)}
