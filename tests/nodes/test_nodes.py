@@ -188,3 +188,28 @@ def test_bridge_in_real_time_runs_its_duration_and_publishes_every_channel(sim_b
     # nothing sideways in the sagittal-plane model.
     assert start[2] > 5.0 and abs(start[0]) < 0.5 * start[2] and abs(start[1]) < 1e-6
     assert len(sim_bus.reader("sim_observation", start="oldest").read_new()) == 51
+
+
+def test_teleop_keys_toggle_bend_relax_and_release(sim_bus) -> None:
+    import argparse
+
+    from ballu_rt.node.node import NodeStop
+    from ballu_rt.nodes.teleop import TeleopNode
+
+    tel = TeleopNode(sim_bus, name="teleop", args=argparse.Namespace(script=None))
+    tel.setup()  # stdin is not a terminal under pytest: no raw mode
+    states = []
+    for key in "a", "l", "a", " ", "s", "k", "\n":
+        tel.on_key(key)
+        states.append((tel.active, tuple(tel.bent)))
+    assert states == [(True, (True, False)), (True, (True, True)), (True, (False, True)),
+                      (True, (False, False)), (True, (True, False)), (True, (False, True)),
+                      (False, (False, True))]
+    tel.on_line("1 1")
+    assert (tel.active, tel.bent) == (True, [True, True])
+    tel.on_line("off")
+    assert not tel.active
+    with pytest.raises(NodeStop):
+        tel.on_key("q")
+    tel.teardown()
+    assert not sim_bus.reader("teleop").read().record["active"]
