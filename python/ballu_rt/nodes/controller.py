@@ -40,6 +40,9 @@ class ControllerNode(Node):
                             help="auto: an active operator overrides the pattern; off: ignore teleop")
         parser.add_argument("--teleop-timeout-s", type=float, default=0.5,
                             help="a teleop record older than this (wall time) is not followed")
+        from ballu_rt.control.policy import add_policy_arguments
+
+        add_policy_arguments(parser)  # --policy pattern|data-driven, --model, --speed-mps, --state-channel
 
     def setup(self) -> None:
         from ballu_rt.control.pattern import PatternGenerator
@@ -56,6 +59,28 @@ class ControllerNode(Node):
             self.teleop = self.reader("teleop")
         self.teleop_timeout_ns = int(a.teleop_timeout_s * 1e9)
         self.following_operator = False
+        # the walking policy; a data-driven one that cannot run falls back to self.pattern (control.policy)
+        from ballu_rt.control.policy import make_policy
+
+        self.state, self.last_state = None, None
+        if a.policy == "data-driven" and a.state_channel in self.bus.channels():
+            self.state = self.reader(a.state_channel)
+        self.policy = make_policy(a.policy, pattern=self.pattern, model=a.model, speed_mps=a.speed_mps,
+                                  state_fields=list(self.state.dtype.names) if self.state is not None else [],
+                                  first_leg=a.first_leg)
+
+    def read_state(self) -> dict[str, float] | None:
+        """The newest record of the state channel as a dict (None until the first one)."""
+        if self.state is not None:
+            if self.state.kind == "stream":
+                batch = self.state.read_new()
+                rec = batch.records[-1] if len(batch.records) else None
+            else:
+                sample = self.state.read()
+                rec = sample.record if sample is not None else None
+            if rec is not None:
+                self.last_state = {k: float(rec[k]) for k in rec.dtype.names if rec[k].shape == ()}
+        return self.last_state
 
     def command(self, tick: Tick) -> tuple[int, int]:
         if self.teleop is not None:
@@ -69,8 +94,8 @@ class ControllerNode(Node):
                 return int(bent[0]), int(bent[1])
             if self.following_operator:
                 self.following_operator = False
-                print(f"{self.name}: operator gone: back to the pattern generator", file=sys.stderr)
-        return self.pattern(tick.t_s)
+                print(f"{self.name}: operator gone: back to the {self.policy.name} policy", file=sys.stderr)
+        return self.policy(tick.t_s, self.read_state())
 
     def step(self, tick: Tick) -> None:
         left, right = self.command(tick)
