@@ -94,7 +94,8 @@ class ControllerNode(Node):
                 return int(bent[0]), int(bent[1])
             if self.following_operator:
                 self.following_operator = False
-                print(f"{self.name}: operator gone: back to the {self.policy.name} policy", file=sys.stderr)
+                back = "pattern generator" if self.policy.name == "pattern" else "data-driven controller"
+                print(f"{self.name}: operator gone: back to the {back}", file=sys.stderr)
         return self.policy(tick.t_s, self.read_state())
 
     def step(self, tick: Tick) -> None:
