@@ -25,9 +25,12 @@ balloons:
   count: 6                           # notes: Table 2.1 closes only with six (195 − 6·19.8 = 76.2 gf); §2.2.2: 2–6 used
   mass_each_kg: 0.0198               # Table 2.1 m_balloon: single balloon
   buoyancy_gf: 195.0                 # Table 2.1 F_B: buoyancy of the whole balloon set (weight of displaced air)
-  center_height_above_pelvis_m: 0.2  # estimated: effective point where buoyancy, balloon weight and drag act.
-                                     # notes: the prototype walked with ≤ 0.2 m; the geometric centre of a sphere of
-                                     # the displaced volume (d ≈ 0.68 m) would be ≥ 0.34 m up — a tuning value
+  center_height_above_pelvis_m: 0.15  # estimated: effective point where buoyancy, balloon weight and drag act (the
+                                     # neck pivot's pendulum length). notes: the prototype walked with ≤ 0.2 m; a sphere
+                                     # of the displaced volume (d ≈ 0.68 m) would put it ≥ 0.34 m up, but the cluster
+                                     # hangs around the tube, not as one sphere above it. `ballu-rt sim sweep`
+                                     # (benchmarks/results/sim_sensitivity): the 2D gait slows monotonically with height
+                                     # (0.13 m/s at 0.10 → 0.07 at 0.34); 0.15 with the drag below gives 0.156 m/s
   added_mass_coefficient: 0.5        # sphere potential flow: m_A = 0.5·ρ_air·V (notes: ≈ half the robot's mass)
 
 neck:                                # §2.2.3: BALLU2's balloon tube slides into pelvis slots = a free pitch joint
@@ -92,8 +95,9 @@ servos:                              # Dymond D47 (§2.2.7); the dissertation gi
   bent_command_deg: 80.0             # binary command "bent": knee ≈ 63° by the four-bar (notes: 60–75° walks)
 
 drag:                                # §2.3.3.2: one force along heading X, F = −C_x(pitch, yaw)·v_x
-  linear_coefficient_ns_per_m: 0.2   # estimated: notes: C = 0.2 gives a mean drag ≈ 5.5 % of the 55 gf net weight
-                                     # while walking, as §3.1.2 reports (0.2–0.5 span 5–7.5 %)
+  linear_coefficient_ns_per_m: 0.25  # estimated: notes: C = 0.2–0.5 give the 5–7.5 % mean drag (of the 55 gf net
+                                     # weight) that §3.1.2 reports. At the 0.15–0.16 m/s this file walks at, 0.25 gives
+                                     # a mean 6.4 % (0.2: 4.3 %, 0.3: 7.3–8.6 %), the closest to §3.1.2's 5.5 %
   pitch_yaw_table: drag_pitch_yaw.csv  # C_x(pitch, yaw)/C_x(0, 0) over the CFD domain of §2.3.3.2; provenance inside
   lateral_coefficient_ns_per_m: 0.0  # §2.3.3.2: Y and Z forces are 7–1000× smaller than X and are left out
   vertical_coefficient_ns_per_m: 0.0 # (kept as knobs for sensitivity studies)
