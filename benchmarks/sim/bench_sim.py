@@ -11,9 +11,9 @@ Overhead = wall time of ``env`` over ``raw`` − 1, for the same model and the s
 skips the sensors in all but the last physics step of a control period (bit-identical trajectory), so its
 physics is cheaper than ``raw``'s and the overhead can come out below zero.
 
-Each case is timed best-of-N on wall time (``*_real_time_factor``) and on this process's CPU time
-(``*_cpu_real_time_factor``, less sensitive to other jobs on a shared machine); the load average at the start
-and end is recorded, so a reader can tell a quiet run from a loaded one.
+Each case is timed best-of-N (the variants interleaved) on wall time (``*_real_time_factor``) and on this
+process's CPU time (``*_cpu_real_time_factor``, less sensitive to other jobs on a shared machine); the load
+average at the start and end is recorded, so a reader can tell a quiet run from a loaded one.
 """
 
 from __future__ import annotations
@@ -36,15 +36,17 @@ GOAL_REAL_TIME_FACTOR_3D = 40.0
 GOAL_ENV_OVERHEAD = 0.20
 
 
-def _time(fn, repeats: int) -> tuple[float, float]:
-    """Best-of-``repeats`` (wall seconds, CPU seconds) of ``fn()``."""
-    best_wall = best_cpu = float("inf")
+def _time_interleaved(fns, repeats: int) -> list[tuple[float, float]]:
+    """Best-of-``repeats`` (wall seconds, CPU seconds) of each of ``fns``, the repeats interleaved
+    (a, b, c, a, b, c, ...) so that a change in the machine's load hits every variant alike."""
+    best = [[float("inf"), float("inf")] for _ in fns]
     for _ in range(repeats):
-        w0, c0 = time.perf_counter(), time.process_time()
-        fn()
-        best_wall = min(best_wall, time.perf_counter() - w0)
-        best_cpu = min(best_cpu, time.process_time() - c0)
-    return best_wall, best_cpu
+        for k, fn in enumerate(fns):
+            w0, c0 = time.perf_counter(), time.process_time()
+            fn()
+            best[k][0] = min(best[k][0], time.perf_counter() - w0)
+            best[k][1] = min(best[k][1], time.process_time() - c0)
+    return [(w, c) for w, c in best]
 
 
 def bench_case(mode: str, drag: bool, sim_seconds: float, repeats: int) -> dict:
@@ -76,7 +78,7 @@ def bench_case(mode: str, drag: bool, sim_seconds: float, repeats: int) -> dict:
         for a in actions:
             env.step(a)
 
-    (t_raw, c_raw), (t_sim, c_sim), (t_env, c_env) = (_time(f, repeats) for f in (raw, with_sim, with_env))
+    (t_raw, c_raw), (t_sim, c_sim), (t_env, c_env) = _time_interleaved((raw, with_sim, with_env), repeats)
     return {
         "mode": mode,
         "drag": drag,
@@ -99,7 +101,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, default=None, help="write results here")
     parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per case")
-    parser.add_argument("--repeats", type=int, default=3, help="best of N")
+    parser.add_argument("--repeats", type=int, default=5, help="best of N")
     args = parser.parse_args()
     load_before = os.getloadavg()
     cases = [

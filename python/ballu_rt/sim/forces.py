@@ -82,9 +82,13 @@ def flow_angles(heading_axis_world: np.ndarray, velocity_world: np.ndarray) -> t
         ±X). Zero when the balloon barely moves horizontally.
     """
     hx, hy, hz = (float(v) for v in heading_axis_world)
+    return flow_angles_of(hx, hy, hz, float(velocity_world[0]), float(velocity_world[1]))
+
+
+def flow_angles_of(hx: float, hy: float, hz: float, vx: float, vy: float) -> tuple[float, float]:
+    """``flow_angles`` on plain floats: heading axis (hx, hy, hz), horizontal velocity (vx, vy)."""
     horizontal = math.hypot(hx, hy)
     pitch = math.atan2(-hz, horizontal)
-    vx, vy = float(velocity_world[0]), float(velocity_world[1])
     if horizontal < 1e-9 or math.hypot(vx, vy) < 1e-6:
         return pitch, 0.0
     ux, uy = hx / horizontal, hy / horizontal

@@ -67,10 +67,11 @@ def _sensors(robot: Robot) -> str:
     for side in ("left", "right"):
         out.append(f'<touch name="{side}_touch" site="{side}_foot_touch"/>')
         out.append(f'<framepos name="{side}_foot_tip" objtype="site" objname="{side}_foot_tip"/>')
+    out.append('<framequat name="pelvis_quat" objtype="site" objname="pelvis_center"/>')
     for name, site in (("pelvis", "pelvis_center"), ("balloon", "balloon_center")):
         out.append(f'<framepos name="{name}_pos" objtype="site" objname="{site}"/>')
         out.append(f'<framelinvel name="{name}_linvel" objtype="site" objname="{site}"/>')
-    out.append('<framequat name="pelvis_quat" objtype="site" objname="pelvis_center"/>')
+    # Right after the balloon's velocity: the drag update reads both as one 6-value slice.
     out.append('<framexaxis name="balloon_heading" objtype="site" objname="balloon_center"/>')
     joints = (["neck"] if robot.neck.enabled else []) + [f"{side}_{j}" for side in ("left", "right")
                                                    for j in ("hip", "knee", "motor")]

@@ -24,7 +24,7 @@ import numpy as np
 
 from ballu_rt.errors import BalluError
 from ballu_rt.robot import Robot, load_robot
-from ballu_rt.sim.forces import flow_angles
+from ballu_rt.sim.forces import flow_angles_of
 from ballu_rt.sim.mjcf import MODES, build_mjcf
 from ballu_rt.sim.observation import FIELD_INDEX, OBSERVATION_FIELDS
 
@@ -111,6 +111,7 @@ class BalluSim:
         self.xml = build_mjcf(self.robot, mode, drag=drag, timestep_s=timestep_s)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
+        self._opt = self.model.opt  # a live view; fetching it anew costs more than the flag flips it serves
         self._set_reference_configuration()
         self.drag_table = self.robot.drag.table
         self._drag_scale = self.drag_table.scalar_lookup()
@@ -154,8 +155,9 @@ class BalluSim:
         self._s_touch = (sensor("left_touch").start, sensor("right_touch").start)
         self._s_tip = (sensor("left_foot_tip").start, sensor("right_foot_tip").start)
         self._s_quat = sensor("pelvis_quat").start
-        self._s_heading = sensor("balloon_heading").start
         self._s_balloon_vel = sensor("balloon_linvel").start
+        if sensor("balloon_heading").start != self._s_balloon_vel + 3:
+            raise RuntimeError("mjcf must put balloon_heading right after balloon_linvel")
         # Observation slots copied straight from sensordata, gathered in one fancy index: dst <- src.
         fi = FIELD_INDEX
         dst, src = [], []
@@ -298,16 +300,16 @@ class BalluSim:
         if knee_cmd is not None:
             self.set_knee_command(knee_cmd)
         self._update_drag()
-        m, d = self.model, self.data
+        m, d, opt = self.model, self.data, self._opt
         if nstep > 1:
             # Sensors are read only after the last step: skip them in the others (~15 % of a 3D step). They
             # are passive (nothing in the dynamics reads them), so the trajectory is bit for bit the same.
-            flags = m.opt.disableflags
-            m.opt.disableflags = flags | _SENSORS_OFF
+            flags = opt.disableflags
+            opt.disableflags = flags | _SENSORS_OFF
             try:
                 mujoco.mj_step(m, d, nstep=nstep - 1)
             finally:
-                m.opt.disableflags = flags
+                opt.disableflags = flags
         mujoco.mj_step(m, d)
         self._foot_forces = self.foot_normal_forces_N()
         phase = self._contact_phase()
@@ -317,9 +319,9 @@ class BalluSim:
     def _update_drag(self) -> None:
         if self._drag is None:
             return
-        s = self.data.sensordata.tolist()
-        h, v = self._s_heading, self._s_balloon_vel
-        pitch, yaw = flow_angles(s[h : h + 3], s[v : v + 2])
+        v = self._s_balloon_vel  # balloon velocity (3) then heading axis (3): see mjcf._sensors
+        vx, vy, _, hx, hy, hz = self.data.sensordata[v : v + 6].tolist()
+        pitch, yaw = flow_angles_of(hx, hy, hz, vx, vy)
         coefficient = self.robot.drag.linear_coefficient_ns_per_m
         self.data.ctrl[self._drag] = coefficient * self._drag_scale(pitch, yaw)
 
