@@ -191,9 +191,15 @@ def report_markdown(report: dict[str, Any], selection) -> str:
               "unexplained).", "", "![Fig. 4.3](fig4_3_predictions.png)", ""]
     if "walk_check" in report:
         w = report["walk_check"]
+        h = w["pelvis_height_after_12s_m"]
+        v = w["mean_forward_speed_after_12s_m_per_s"]
         lines += ["## Walk check (2D, exported numpy controller)", "",
-                  f"- mean forward speed after 12 s: {w['mean_forward_speed_after_12s_m_per_s']}",
-                  f"- pelvis height after 12 s: {w['pelvis_height_after_12s_m']}",
+                  f"- mean forward speed after 12 s: {v:.3f} m/s "
+                  f"(commanded {report['config']['check_speed_mps']})"
+                  if v is not None else "- mean forward speed after 12 s: –",
+                  f"- pelvis height after 12 s (min / mean / max): {h['min']:.3f} / {h['mean']:.3f} / "
+                  f"{h['max']:.3f} m"
+                  if h["min"] is not None else "- pelvis height: –",
                   f"- sink-down events: {w['sink_down_events']}, fallback decisions: "
                   f"{w['fallback_decisions']} of {w['decisions']}", ""]
     return "\n".join(lines)
