@@ -7,8 +7,8 @@
   median over many calls, for the dissertation's 3 × 8 network and a larger 4 × 128 one.
 * ``collection``: expert data collection in MuJoCo (2D) with ``--workers`` processes: samples/s and
   simulated s per wall s.
-* ``grid_search``: wall time of the CI grid (8 trainings) on the collected data, and, when a full
-  ``ballu-rt learn run`` report is given (``--learn-report``), the full grid's wall time from it.
+* ``grid_search``: wall time of the CI grid (8 trainings) on the collected data, and, when a
+  ``ballu-rt learn run`` report is given (``--learn-report``), that run's grid kind and wall time.
 
 Wall and CPU times are recorded with the load average, since the machine may be shared.
 """
@@ -107,8 +107,9 @@ def main() -> int:
     result["grid_search"] = bench_grid(ds, args.workers)
     if args.learn_report.is_file():
         rep = json.loads(args.learn_report.read_text())
-        result["full_grid_from_learn_run"] = {ph: {"trainings": t["grid_size"], "wall_s": t["grid_wall_s"]}
-                                              for ph, t in rep.get("training", {}).items()}
+        result["grid_from_learn_run"] = {ph: {"grid": t.get("grid"), "trainings": t["grid_size"],
+                                              "wall_s": t["grid_wall_s"]}
+                                         for ph, t in rep.get("training", {}).items()}
     result["machine"]["load_end"] = os.getloadavg()
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=2) + "\n")
