@@ -30,6 +30,8 @@ fi
 # shellcheck disable=SC1091
 source .venv/bin/activate
 export PIP_DISABLE_PIP_VERSION_CHECK=1
+# Headless MuJoCo rendering (CPU, Mesa llvmpipe), chosen before any process imports mujoco.
+export MUJOCO_GL="${MUJOCO_GL:-egl}"
 # pip warns about every package missing from this machine's local indexes; keep real errors only.
 pipq() { pip install -q "$@" 2> >(grep -v "is ignored: it is neither a file nor a directory" >&2); }
 

@@ -1,12 +1,14 @@
 """Offscreen rendering of a recorded run (``MUJOCO_GL=egl``): MP4 through imageio-ffmpeg, GIF as fallback.
 
-Rendering replays the trace's ``qpos`` in the model, so it can run after the simulation (or in another
-process:
-Mesa's EGL and torch must not be loaded in the wrong order in one process, see notes/modeling.md).
+Rendering replays the trace's ``qpos`` in the model, so it runs after the simulation. ``write_video``
+renders in a freshly spawned child process: MuJoCo picks its GL backend from ``MUJOCO_GL`` when it is first
+imported (a caller that imported mujoco earlier would get GLFW, which needs a display), and Mesa's EGL and
+torch must not be loaded in the wrong order in one process (notes/modeling.md). A child sidesteps both.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 from pathlib import Path
 
@@ -67,7 +69,23 @@ def write_video(
     size: tuple[int, int] = DEFAULT_SIZE,
     progress: bool = False,
 ) -> Path:
-    """Write ``out_stem``.mp4 (or ``.gif`` if no ffmpeg is available); return the file written."""
+    """Write ``out_stem``.mp4 (or ``.gif`` without ffmpeg), rendered in a child process; return the file."""
+    os.environ.setdefault("MUJOCO_GL", "egl")  # inherited by the spawned child before it imports mujoco
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        return pool.apply(_write_video_here, (model, qpos, times_s, out_stem),
+                          {"fps": fps, "size": size, "progress": progress})
+
+
+def _write_video_here(
+    model,
+    qpos: np.ndarray,
+    times_s: np.ndarray,
+    out_stem: str | Path,
+    *,
+    fps: int,
+    size: tuple[int, int],
+    progress: bool,
+) -> Path:
     import imageio.v2 as imageio
 
     out_stem = Path(out_stem)
