@@ -131,6 +131,9 @@ def run_one(exp: Experiment, cfg: EvalConfig, seed: int) -> dict[str, Any]:
         "apexes": int(apex.size),
         "lateral_drift_m": summary.get("lateral_drift_m"),
         "heading_change_deg": summary.get("heading_change_deg"),
+        "abs_lateral_drift_m": abs(summary["lateral_drift_m"]) if "lateral_drift_m" in summary else None,
+        "abs_heading_change_deg": (abs(summary["heading_change_deg"]) if "heading_change_deg" in summary
+                                   else None),
         "mean_ds_s": float(np.mean(durations["DS"])) if durations["DS"] else None,
         "mean_ss_s": float(np.mean(durations["SS"])) if durations["SS"] else None,
         "fallback_decisions": fallbacks,

@@ -26,8 +26,9 @@ def _agg(a: dict[str, Any] | None, fmt: str = ".3f") -> str:
 
 def markdown_table(agg: dict[str, dict[str, Any]]) -> str:
     head = ("| experiment | cmd (m/s) | mean speed (m/s) | tracking error (m/s) | RMS 1 s speed error | "
-            "pelvis height min / mean / max (m) | sink-downs | apex height std (m) | lateral drift (m) | "
-            "heading change (°) | mean DS / SS (s) | dissertation's observation |")
+            "pelvis height min / mean / max (m) | sink-downs | apex height std (m) | abs. lateral drift (m) "
+            "| "
+            "abs. heading change (°) | mean DS / SS (s) | dissertation's observation |")
     lines = [head, "|" + "---|" * 12]
     for a in agg.values():
         e = a["experiment"]
@@ -38,8 +39,8 @@ def markdown_table(agg: dict[str, dict[str, Any]]) -> str:
             f"| {e['title']} | {cmd} | {_agg(a['speed_mps'])} | {err} | {rms} | "
             f"{_f(a['height_min_m'])} / {_f(a['height_mean_m'])} / {_f(a['height_max_m'])} | "
             f"{a['sink_downs_total']} | {_agg(a['apex_height_std_m'])} | "
-            f"{_agg(a['lateral_drift_m'], '.2f')} | "
-            f"{_agg(a['heading_change_deg'], '.1f')} | "
+            f"{_agg(a['abs_lateral_drift_m'], '.2f')} | "
+            f"{_agg(a['abs_heading_change_deg'], '.1f')} | "
             f"{_f(a['mean_ds_s']['mean'] if a['mean_ds_s'] else None, '.2f')}"
             f" / {_f(a['mean_ss_s']['mean'] if a['mean_ss_s'] else None, '.2f')} | {e['dissertation']} |")
     return "\n".join(lines)
