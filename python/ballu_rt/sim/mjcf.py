@@ -215,7 +215,7 @@ def build_mjcf(
   <option timestep="{_f(timestep_s)}" integrator="{integrator}" gravity="0 0 {_f(-g)}" cone="elliptic"/>
   <visual><global offwidth="640" offheight="480"/><quality shadowsize="0"/></visual>
   <default>
-    <geom contype="0" conaffinity="0" rgba="0.55 0.55 0.62 1"/>
+    <geom contype="0" conaffinity="0" rgba="0.9 0.45 0.1 1"/>
   </default>
   <asset>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.82 0.82 0.82" rgb2="0.72 0.72 0.72" width="256"
@@ -224,7 +224,8 @@ def build_mjcf(
   </asset>
   <worldbody>
     <light name="sun" pos="0 0 4" dir="0 0 -1" directional="true"/>
-    <geom name="floor" type="plane" size="50 50 0.1" contype="1" conaffinity="0" material="grid"/>
+    <geom name="floor" type="plane" size="50 50 0.1" contype="1" conaffinity="0" material="grid"
+          rgba="0.5 0.5 0.5 1"/>
     <body name="pelvis" pos="{_vec(0, 0, r.standing_height_m)}">
       {root}
       <geom name="pelvis_link" type="capsule" fromto="{_vec(0, -half_width, 0, 0, half_width, 0)}"

@@ -16,7 +16,7 @@ import numpy as np
 
 #: Low frame rate and resolution keep a 30 s video to a few seconds of software (llvmpipe) rendering.
 DEFAULT_FPS = 8
-DEFAULT_SIZE = (256, 192)
+DEFAULT_SIZE = (480, 360)
 
 
 def render_frames(
