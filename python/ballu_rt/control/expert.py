@@ -131,11 +131,7 @@ class Expert:
                 self._speed = (self._x - self._cycle_start[1]) / (t_s - self._cycle_start[0])
                 p = self.params
                 trim = self._trim + p.swing_time_gain_s2_per_m * (p.speed_mps - self._speed)
-                # anti-windup: no trim beyond what moves T_ss inside [ss_min_s, ss_max_s]
-                t_ff = self._feedforward_swing_s()
-                lo = max(-p.swing_time_trim_s, p.ss_min_s - t_ff)
-                hi = min(p.swing_time_trim_s, p.ss_max_s - t_ff)
-                self._trim = float(np.clip(trim, min(lo, hi), max(lo, hi)))
+                self._trim = float(np.clip(trim, -p.swing_time_trim_s, p.swing_time_trim_s))
             self._cycle_start = (t_s, self._x)
         if phase == 1:
             self._swing, self._next_swing = self._next_swing, 1 - self._next_swing
@@ -176,11 +172,8 @@ class Expert:
         low speed), a swing held past ``ss_max_s`` loses speed (the leg swings back), hence the ceiling.
         """
         p = self.params
-        return float(np.clip(self._feedforward_swing_s() + self._trim, p.ss_min_s, p.ss_max_s))
-
-    def _feedforward_swing_s(self) -> float:
-        p = self.params
-        return p.ss_nominal_s - p.swing_time_ff_s2_per_m * (p.nominal_speed_mps - p.speed_mps)
+        t = p.ss_nominal_s - p.swing_time_ff_s2_per_m * (p.nominal_speed_mps - p.speed_mps) + self._trim
+        return float(np.clip(t, p.ss_min_s, p.ss_max_s))
 
     def _should_end(self, elapsed: float, t_s: float, obs: Mapping[str, float]) -> bool:
         p = self.params
