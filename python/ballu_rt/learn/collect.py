@@ -47,8 +47,8 @@ def episode_setup(cfg: CollectConfig, episode: int) -> dict[str, Any]:
     rng = np.random.default_rng([cfg.seed, episode])
     overrides = {key: f"{rng.uniform(-r, r) * 100:+.3f}%" for key, r in sorted(cfg.mass_jitter.items())}
     params = ExpertParams(speed_mps=float(rng.uniform(*cfg.speed_range_mps)),
-                          z_low_m=float(rng.uniform(0.58, 0.62)),
-                          ss_nominal_s=float(rng.uniform(0.86, 0.94)),
+                          z_top_m=float(rng.uniform(0.64, 0.70)),
+                          ss_nominal_s=float(rng.uniform(0.6, 0.9)),
                           perturb_probability=cfg.perturb_probability)
     return {"episode": episode, "sim_seed": int(rng.integers(2**31)), "expert_seed": int(rng.integers(2**31)),
             "first_leg": int(rng.integers(2)), "overrides": overrides, "expert": asdict(params)}
