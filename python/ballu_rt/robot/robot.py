@@ -133,7 +133,10 @@ class Hips:
 
 
 @dataclass(frozen=True)
-class Femurs:
+class LegTube:
+    """A femur or a tibia: a square carbon-fibre tube (§2.2.4), its mass centre measured from the knee."""
+
+    PART: ClassVar[str] = "tube"
     mass_kg: float
     length_m: float
     com_from_knee_m: float
@@ -143,7 +146,12 @@ class Femurs:
         yield from _non_negative(self, "mass_kg")
         yield from _positive(self, "length_m", "tube_width_m")
         if not 0 <= self.com_from_knee_m <= self.length_m:
-            yield "com_from_knee_m", f"must lie on the femur, within [0, length_m = {self.length_m}]"
+            yield "com_from_knee_m", f"must lie on the {self.PART}, within [0, length_m = {self.length_m}]"
+
+
+@dataclass(frozen=True)
+class Femurs(LegTube):
+    PART: ClassVar[str] = "femur"
 
 
 @dataclass(frozen=True)
@@ -193,17 +201,8 @@ class Knees:
 
 
 @dataclass(frozen=True)
-class Tibias:
-    mass_kg: float
-    length_m: float
-    com_from_knee_m: float
-    tube_width_m: float
-
-    def check(self) -> Iterator[Problem]:
-        yield from _non_negative(self, "mass_kg")
-        yield from _positive(self, "length_m", "tube_width_m")
-        if not 0 <= self.com_from_knee_m <= self.length_m:
-            yield "com_from_knee_m", f"must lie on the tibia, within [0, length_m = {self.length_m}]"
+class Tibias(LegTube):
+    PART: ClassVar[str] = "tibia"
 
 
 @dataclass(frozen=True)
