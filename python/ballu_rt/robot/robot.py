@@ -59,6 +59,16 @@ def _interval(obj: Any, key: str) -> Iterator[Problem]:
         yield key, f"must be [low, high] with low < high, got [{low}, {high}]"
 
 
+class _RangeInRadians:
+    """Sections with a ``range_deg`` limit pair: the same limits in radians, as MuJoCo and the models use."""
+
+    range_deg: tuple[float, float]
+
+    @property
+    def range_rad(self) -> tuple[float, float]:
+        return deg_to_rad(self.range_deg[0]), deg_to_rad(self.range_deg[1])
+
+
 @dataclass(frozen=True)
 class Environment:
     gravity_m_per_s2: float
@@ -103,14 +113,10 @@ class Balloons:
 
 
 @dataclass(frozen=True)
-class Neck:
+class Neck(_RangeInRadians):
     enabled: bool
     range_deg: tuple[float, float]
     damping_nms_per_rad: float
-
-    @property
-    def range_rad(self) -> tuple[float, float]:
-        return deg_to_rad(self.range_deg[0]), deg_to_rad(self.range_deg[1])
 
     def check(self) -> Iterator[Problem]:
         yield from _interval(self, "range_deg")
@@ -118,14 +124,10 @@ class Neck:
 
 
 @dataclass(frozen=True)
-class Hips:
+class Hips(_RangeInRadians):
     mass_kg: float
     range_deg: tuple[float, float]
     damping_nms_per_rad: float
-
-    @property
-    def range_rad(self) -> tuple[float, float]:
-        return deg_to_rad(self.range_deg[0]), deg_to_rad(self.range_deg[1])
 
     def check(self) -> Iterator[Problem]:
         yield from _non_negative(self, "mass_kg", "damping_nms_per_rad")
@@ -155,17 +157,13 @@ class Femurs(LegTube):
 
 
 @dataclass(frozen=True)
-class Knees:
+class Knees(_RangeInRadians):
     mass_kg: float
     upper_mass_fraction: float
     range_deg: tuple[float, float]
     damping_nms_per_rad: float
     spring_stiffness_nmm_per_deg: float
     spring_preload_at_straight_knee_deg: float
-
-    @property
-    def range_rad(self) -> tuple[float, float]:
-        return deg_to_rad(self.range_deg[0]), deg_to_rad(self.range_deg[1])
 
     @property
     def upper_mass_kg(self) -> float:
@@ -231,7 +229,7 @@ class Tendons:
 
 
 @dataclass(frozen=True)
-class Servos:
+class Servos(_RangeInRadians):
     speed_rad_per_s: float
     stall_torque_nm: float
     position_gain_nm_per_rad: float
@@ -241,10 +239,6 @@ class Servos:
     range_deg: tuple[float, float]
     relaxed_command_deg: float
     bent_command_deg: float
-
-    @property
-    def range_rad(self) -> tuple[float, float]:
-        return deg_to_rad(self.range_deg[0]), deg_to_rad(self.range_deg[1])
 
     @property
     def relaxed_command_rad(self) -> float:
