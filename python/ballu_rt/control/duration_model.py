@@ -100,7 +100,8 @@ class ControllerModel:
     """Both phase models plus the desired-exit reference and nominal values the composition needs."""
 
     models: dict[str, DurationModel]
-    desired_exit: dict[str, dict[str, tuple[float, float]]]  # phase -> variable -> (intercept, slope per m/s)
+    desired_exit: dict[str, dict[str, tuple[float, ...]]]
+    """phase -> variable -> (intercept, slope per m/s[, lowest, highest]): the exit wanted at a speed."""
     nominal: dict[str, float] = field(default_factory=dict)  # e.g. nominal durations for empty history
     provenance: dict[str, Any] = field(default_factory=dict)
 
@@ -109,11 +110,12 @@ class ControllerModel:
 
     def desired(self, phase: str, variable: str, speed_mps: float) -> float:
         try:
-            a, b = self.desired_exit[phase][variable]
+            line = self.desired_exit[phase][variable]
         except KeyError:
             raise ModelFileError(
                 f"model file has no desired exit value of '{variable}' for {phase}") from None
-        return a + b * speed_mps
+        value = line[0] + line[1] * speed_mps
+        return float(np.clip(value, line[2], line[3])) if len(line) == 4 else value
 
     # -- files ----------------------------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
@@ -190,7 +192,7 @@ class ControllerModel:
                     models[ph].definition.check_matches(want)
                 except StateDefinitionError as err:
                     raise ModelFileError(f"{path}: {err}") from None
-        desired = {ph: {v: (float(ab[0]), float(ab[1])) for v, ab in d.items()}
+        desired = {ph: {v: tuple(float(c) for c in line) for v, line in d.items()}
                    for ph, d in meta.get("desired_exit", {}).items()}
         return cls(models=models, desired_exit=desired, nominal=meta.get("nominal", {}),
                    provenance=meta.get("provenance", {}))

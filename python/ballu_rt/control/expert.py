@@ -1,13 +1,21 @@
 """The automated expert: a feedback walking controller built on §3.2, standing in for the human teleoperators.
 
-It uses the two phases the way the operators did (§3.2.4–3.2.6):
+It uses the two phases the way the operators did (§3.2.4–3.2.6), timed around the pattern generator's
+regular pattern (§4.5.1: 0.31 s rest, 0.94 s actuation), which is the fastest gait this model walks:
 
-* **double support raises the pelvis** (§3.2.4.1): DS lasts until the pelvis has risen to the height band's
-  top, or has stopped rising, and at least ``ds_min_s``;
-* **single support lowers it and gains speed** (§3.2.4.2, §3.2.5): the hind leg is lifted and swings; SS ends
-  when the swing foot has reached the footstep target of Eq. 3.2 measured from the pelvis,
-  x_f = ½·v·T_s − k_v·(v − v_des) (BALLU's sign: a slow robot steps further, a fast one closer), or earlier
-  when the pelvis sinks to the band's bottom (a sink-down is the one "fall" BALLU has, §3.2.2);
+* **double support raises the pelvis** (§3.2.4.1): DS lasts ``ds_nominal_s`` plus ``k_z`` seconds per metre the
+  pelvis entered below ``z_ref_m`` (a low pelvis rests longer, a high one shorter), within
+  [``ds_min_s``, ``ds_max_s``], and is held further while the pelvis is below ``z_low_m`` and still rising;
+* **single support lowers it and gains speed** (§3.2.4.2, §3.2.5): the hind leg is lifted and swings for
+  T_ss = T_0 − k_ff·(v_0 − v_des) + trim, the trim integrating the speed error once per step: a slow command
+  takes short swings and tiny steps, the nominal one swings near 0.94 s; longer swings lose speed here, so
+  T_ss is capped (the expert saturates near the pattern's speed). SS ends at the swing's forward apex at the
+  latest — the swing foot, relative to the pelvis, has started back by ``apex_back_m`` — since a leg held
+  past it swings back and the step shrinks (the speed cliff past 0.94 s of the pattern generator). SS ends
+  early when the pelvis sinks to
+  ``z_bottom_m`` (a sink-down is the one "fall" BALLU has, §3.2.2) and, when the robot is faster than
+  commanded, once the swing foot reaches the footstep target of Eq. 3.2 measured from the pelvis,
+  x_f = ½·v·T_s − k_v·(v − v_des) (BALLU's sign: a slow robot steps further, a fast one closer);
 * legs alternate, actuation is binary.
 
 For data collection (§4.2.1) it also *perturbs* phases on purpose: with probability ``perturb_probability`` a
@@ -34,19 +42,26 @@ PERTURBATIONS = ("none", "lengthened", "shortened")
 @dataclass(frozen=True)
 class ExpertParams:
     speed_mps: float = 0.18
-    z_top_m: float = 0.66            # DS ends when the pelvis is this high ...
-    z_bottom_m: float = 0.56         # ... SS ends early when it sinks this low
+    z_low_m: float = 0.60            # DS is held past nominal while the pelvis is below this and still rising
+    z_ref_m: float = 0.66            # the DS entry height at which DS lasts ds_nominal_s
+    ds_height_gain_s_per_m: float = 4.0  # k_z: DS seconds added per metre the pelvis entered below z_ref_m
+    z_bottom_m: float = 0.56         # SS ends early when the pelvis sinks this low
+    ds_nominal_s: float = 0.31       # the pattern generator's rest (§4.5.1): the anchor of DS
     ds_min_s: float = 0.15
-    ds_max_s: float = 1.2
-    ss_min_s: float = 0.35
-    ss_max_s: float = 1.4
-    ss_nominal_s: float = 0.7        # swing time at the commanded speed
-    swing_time_gain_s2_per_m: float = 3.0  # k_T: how much longer the swing when too fast
+    ds_max_s: float = 0.9
+    ss_nominal_s: float = 0.92       # the swing time at the pattern's speed, near its 0.94 s actuation
+    nominal_speed_mps: float = 0.175  # the speed the nominal timing walks (the pattern generator's)
+    ss_min_s: float = 0.4
+    ss_max_s: float = 0.94           # longer swings lose speed here (the leg swings back): the ceiling
+    swing_time_ff_s2_per_m: float = 5.6   # feedforward: a slower command swings shorter (tiny steps)
+    swing_time_gain_s2_per_m: float = 0.5  # k_T: integral speed feedback per step, s per (m/s) of error
+    swing_time_trim_s: float = 0.25  # bound of the integral trim
     step_gain_s: float = 0.8         # k_v of Eq. 3.2
     step_offset_m: float = 0.1       # added to x_f: BALLU's feet stay behind the pelvis (§3.2.1)
+    apex_back_m: float = 0.005       # the swing foot this far back from its most forward point: past the apex
     perturb_probability: float = 0.0
-    lengthen: tuple[float, float] = (1.3, 2.2)
-    shorten: tuple[float, float] = (0.3, 0.7)
+    lengthen: tuple[float, float] = (1.2, 1.8)
+    shorten: tuple[float, float] = (0.4, 0.8)
 
     def footstep_target_m(self, v_mps: float, t_ss: float) -> float:
         """Eq. 3.2: where the swing foot should be, ahead of the pelvis, when it is put down."""
@@ -78,6 +93,7 @@ class Expert:
         self._speed = self.params.speed_mps   # v̄: mean speed over the last step cycle
         self._cycle_start: tuple[float, float] | None = None
         self._x = 0.0
+        self._trim = 0.0                      # integral speed trim of the swing time
 
     # -- what the collector records ------------------------------------------------------------------------
     @property
@@ -117,9 +133,18 @@ class Expert:
     def _begin(self, phase: int, t_s: float) -> None:
         self._phase, self._start_s, self._rule_met_s = phase, t_s, None
         self._lifted = False
+        self._swing_front_m = -np.inf     # the swing foot's most forward point (relative to the pelvis) so far
+        self._ds_target_s: float | None = None
         if phase == 0:
             if self._cycle_start is not None and t_s > self._cycle_start[0]:
                 self._speed = (self._x - self._cycle_start[1]) / (t_s - self._cycle_start[0])
+                p = self.params
+                trim = self._trim + p.swing_time_gain_s2_per_m * (p.speed_mps - self._speed)
+                # anti-windup: no trim beyond what moves T_ss inside [ss_min_s, ss_max_s]
+                t_ff = self._feedforward_swing_s()
+                lo = max(-p.swing_time_trim_s, p.ss_min_s - t_ff)
+                hi = min(p.swing_time_trim_s, p.ss_max_s - t_ff)
+                self._trim = float(np.clip(trim, min(lo, hi), max(lo, hi)))
             self._cycle_start = (t_s, self._x)
         if phase == 1:
             self._swing, self._next_swing = self._next_swing, 1 - self._next_swing
@@ -140,24 +165,42 @@ class Expert:
         if self._phase == 0:
             if elapsed < p.ds_min_s:
                 return False
-            return z >= p.z_top_m or (vz <= 0.0 and elapsed >= 2 * p.ds_min_s) or elapsed >= p.ds_max_s
+            if self._ds_target_s is None:   # decided at the phase's first tick, from the entry height
+                self._ds_target_s = self.rest_time_s(z)
+            # at the target, unless the pelvis is still low and rising: then DS keeps raising it
+            return elapsed >= p.ds_max_s or (elapsed >= self._ds_target_s and not (z < p.z_low_m and vz > 0.0))
         if elapsed < p.ss_min_s:
             return False
-        swing_x = _swing_foot_x(obs) - obs["p_c_x"]
         self._lifted |= max(obs["p_FF_z"], obs["p_HF_z"]) >= LIFTED_M
         t_ss = self.swing_time_s()
-        reached = self._lifted and swing_x >= p.footstep_target_m(self._speed, t_ss)
-        return reached or elapsed >= t_ss or z <= p.z_bottom_m
+        # Eq. 3.2 as a brake: a robot faster than commanded puts its foot down once it reaches x_f
+        swing_x = _swing_foot_x(obs) - obs["p_c_x"]
+        too_fast = self._lifted and self._speed > p.speed_mps
+        braking = too_fast and swing_x >= p.footstep_target_m(self._speed, t_ss)
+        if self._lifted:
+            self._swing_front_m = max(self._swing_front_m, swing_x)
+        past_apex = self._lifted and swing_x < self._swing_front_m - p.apex_back_m
+        return elapsed >= t_ss or z <= p.z_bottom_m or braking or past_apex
+
+    def rest_time_s(self, z_in_m: float) -> float:
+        """§3.2.4.1's rest lever: DS lasts longer the lower the pelvis entered it, within [ds_min_s, ds_max_s]."""
+        p = self.params
+        t = p.ds_nominal_s + p.ds_height_gain_s_per_m * (p.z_ref_m - z_in_m)
+        return float(np.clip(t, p.ds_min_s, p.ds_max_s))
 
     def swing_time_s(self) -> float:
-        """§3.2.5's swing-time lever: T_ss = T_0 − k_T·(v_des − v̄), within [ss_min_s, ss_max_s].
+        """§3.2.5's swing-time lever around the pattern's actuation time, within [ss_min_s, ss_max_s].
 
-        In this model a swing held past its forward apex costs speed (the leg swings back, the step shrinks),
-        so a robot slower than commanded swings shorter and one faster than commanded swings longer.
+        T_ss = T_0 − k_ff·(v_0 − v_des) + trim, the trim integrating k_T·(v_des − v̄) once per step. In this
+        model the swing is tuned near T_0: a shorter swing makes shorter, slower steps (§4.5.2's tiny steps at
+        low speed), a swing held past ``ss_max_s`` loses speed (the leg swings back), hence the ceiling.
         """
         p = self.params
-        t = p.ss_nominal_s - p.swing_time_gain_s2_per_m * (p.speed_mps - self._speed)
-        return float(np.clip(t, p.ss_min_s, p.ss_max_s))
+        return float(np.clip(self._feedforward_swing_s() + self._trim, p.ss_min_s, p.ss_max_s))
+
+    def _feedforward_swing_s(self) -> float:
+        p = self.params
+        return p.ss_nominal_s - p.swing_time_ff_s2_per_m * (p.nominal_speed_mps - p.speed_mps)
 
     def _should_end(self, elapsed: float, t_s: float, obs: Mapping[str, float]) -> bool:
         p = self.params

@@ -34,8 +34,8 @@ class CollectConfig:
     mode: str = "2d"
     robot: str = "ballu2"
     seed: int = 0
-    speed_range_mps: tuple[float, float] = (0.06, 0.32)
-    perturb_probability: float = 0.25
+    speed_range_mps: tuple[float, float] = (0.06, 0.22)
+    perturb_probability: float = 0.15
     mass_jitter: dict[str, float] = field(
         default_factory=lambda: {"pelvis.mass_kg": 0.05, "feet.mass_kg": 0.05})
     """Relative ± range per robot parameter, drawn uniformly per episode."""
@@ -47,8 +47,9 @@ def episode_setup(cfg: CollectConfig, episode: int) -> dict[str, Any]:
     rng = np.random.default_rng([cfg.seed, episode])
     overrides = {key: f"{rng.uniform(-r, r) * 100:+.3f}%" for key, r in sorted(cfg.mass_jitter.items())}
     params = ExpertParams(speed_mps=float(rng.uniform(*cfg.speed_range_mps)),
-                          z_top_m=float(rng.uniform(0.64, 0.70)),
-                          ss_nominal_s=float(rng.uniform(0.6, 0.9)),
+                          z_low_m=float(rng.uniform(0.58, 0.62)),
+                          z_ref_m=float(rng.uniform(0.64, 0.68)),
+                          ss_nominal_s=float(rng.uniform(0.86, 0.94)),
                           perturb_probability=cfg.perturb_probability)
     return {"episode": episode, "sim_seed": int(rng.integers(2**31)), "expert_seed": int(rng.integers(2**31)),
             "first_leg": int(rng.integers(2)), "overrides": overrides, "expert": asdict(params)}
