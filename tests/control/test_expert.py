@@ -100,3 +100,42 @@ def test_perturbations_are_labelled_and_change_durations():
 def test_same_seed_same_commands():
     a, b = walk(0.12, seconds=6.0, seed=5, perturb=0.3), walk(0.12, seconds=6.0, seed=5, perturb=0.3)
     assert (a["cmd"] == b["cmd"]).all() and (a["mode"] == b["mode"]).all()
+
+
+def test_rest_time_follows_the_entry_height_and_is_bounded():
+    p = ExpertParams()
+    e = Expert(p)
+    heights = [0.45, 0.60, p.z_ref_m, 0.70, 0.90]
+    rests = [e.rest_time_s(z) for z in heights]
+    assert rests == sorted(rests, reverse=True)
+    assert rests[0] == p.ds_max_s and rests[-1] == p.ds_min_s
+    assert rests[2] == pytest.approx(p.ds_nominal_s)
+    assert rests[1] > rests[2] > rests[3]
+
+
+def _obs(t: float, swing_rel_x: float, z: float = 0.66) -> dict[str, float]:
+    """A scripted state: the right (hind) foot lifted 5 cm, ``swing_rel_x`` ahead of the pelvis."""
+    return {"p_c_x": 0.1 * t, "p_c_z": z, "v_c_z": 0.0, "p_FF_x": 0.1 * t + 0.1, "p_FF_z": 0.0,
+            "p_HF_x": 0.1 * t + swing_rel_x, "p_HF_z": 0.05}
+
+
+def test_single_support_ends_just_past_the_swing_apex():
+    """The swing foot moves forward relative to the pelvis until 0.6 s into SS, then back: SS ends once it
+    is ``apex_back_m`` behind its most forward point, well before the 0.94 s swing-time cap."""
+    p = ExpertParams(speed_mps=0.18)
+    e = Expert(p)
+    dt, t, ss_start = 0.01, 0.0, None
+    while t < 3.0:
+        elapsed = t - ss_start if ss_start is not None else 0.0
+        rel = -0.1 + 0.5 * min(elapsed, 0.6) - 0.05 * max(elapsed - 0.6, 0.0)
+        e(t, _obs(t, rel))
+        if e.phase == 1 and ss_start is None:
+            ss_start = t
+        if ss_start is not None and e.phase == 0:
+            break
+        t = round(t + dt, 10)
+    assert ss_start is not None and e.phase == 0, "SS never ended"
+    ss = t - ss_start
+    back_s = p.apex_back_m / 0.05
+    assert 0.6 + back_s - 0.011 <= ss <= 0.6 + back_s + 0.021
+    assert ss < e.swing_time_s()

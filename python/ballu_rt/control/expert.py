@@ -3,8 +3,8 @@
 It uses the two phases the way the operators did (§3.2.4–3.2.6), timed around the pattern generator's
 regular pattern (§4.5.1: 0.31 s rest, 0.94 s actuation), which is the fastest gait this model walks:
 
-* **double support raises the pelvis** (§3.2.4.1): DS lasts ``ds_nominal_s`` plus ``k_z`` seconds per metre the
-  pelvis entered below ``z_ref_m`` (a low pelvis rests longer, a high one shorter), within
+* **double support raises the pelvis** (§3.2.4.1): DS lasts ``ds_nominal_s`` plus ``k_z`` seconds per metre
+  the pelvis entered below ``z_ref_m`` (a low pelvis rests longer, a high one shorter), within
   [``ds_min_s``, ``ds_max_s``], and is held further while the pelvis is below ``z_low_m`` and still rising;
 * **single support lowers it and gains speed** (§3.2.4.2, §3.2.5): the hind leg is lifted and swings for
   T_ss = T_0 − k_ff·(v_0 − v_des) + trim, the trim integrating the speed error once per step: a slow command
@@ -133,7 +133,7 @@ class Expert:
     def _begin(self, phase: int, t_s: float) -> None:
         self._phase, self._start_s, self._rule_met_s = phase, t_s, None
         self._lifted = False
-        self._swing_front_m = -np.inf     # the swing foot's most forward point (relative to the pelvis) so far
+        self._swing_front_m = -np.inf   # the swing foot's most forward point, relative to the pelvis
         self._ds_target_s: float | None = None
         if phase == 0:
             if self._cycle_start is not None and t_s > self._cycle_start[0]:
@@ -168,7 +168,8 @@ class Expert:
             if self._ds_target_s is None:   # decided at the phase's first tick, from the entry height
                 self._ds_target_s = self.rest_time_s(z)
             # at the target, unless the pelvis is still low and rising: then DS keeps raising it
-            return elapsed >= p.ds_max_s or (elapsed >= self._ds_target_s and not (z < p.z_low_m and vz > 0.0))
+            still_rising_low = z < p.z_low_m and vz > 0.0
+            return elapsed >= p.ds_max_s or (elapsed >= self._ds_target_s and not still_rising_low)
         if elapsed < p.ss_min_s:
             return False
         self._lifted |= max(obs["p_FF_z"], obs["p_HF_z"]) >= LIFTED_M
@@ -183,7 +184,7 @@ class Expert:
         return elapsed >= t_ss or z <= p.z_bottom_m or braking or past_apex
 
     def rest_time_s(self, z_in_m: float) -> float:
-        """§3.2.4.1's rest lever: DS lasts longer the lower the pelvis entered it, within [ds_min_s, ds_max_s]."""
+        """§3.2.4.1's rest lever: the lower the pelvis entered DS, the longer it rests (within bounds)."""
         p = self.params
         t = p.ds_nominal_s + p.ds_height_gain_s_per_m * (p.z_ref_m - z_in_m)
         return float(np.clip(t, p.ds_min_s, p.ds_max_s))

@@ -81,7 +81,7 @@ def desired_exit_reference(table: PhaseTable, definitions: dict[str, StateDefini
 def duration_range_s(table: PhaseTable, phase: str, unperturbed_label: str = "perturbation"
                      ) -> tuple[float, float]:
     """The durations the expert itself chose for ``phase`` (percentiles of the unperturbed phases)."""
-    _, y, rows = table.matrix([], phase)
+    _, _, rows = table.matrix([], phase)
     calm = _calm(table, rows, unperturbed_label)
     lo, hi = np.percentile(table.duration_s[calm], DURATION_PERCENTILES)
     return float(lo), float(hi)
