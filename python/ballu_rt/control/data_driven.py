@@ -25,7 +25,14 @@ import numpy as np
 from ballu_rt.control.duration_model import ControllerModel
 from ballu_rt.control.pattern import DEFAULT_ACTUATION_S, DEFAULT_REST_S, LEGS
 from ballu_rt.control.state import canonical_state
-from ballu_rt.learn.features import DURATION, PHASES, StateDefinition, StateDefinitionError
+from ballu_rt.learn.features import (
+    DERIVED_FROM,
+    DURATION,
+    PHASES,
+    STEP_SPEED,
+    StateDefinition,
+    StateDefinitionError,
+)
 
 _TICK_EPS_S = 1e-9
 
@@ -85,8 +92,9 @@ class DataDrivenController:
         seen: dict[str, None] = {}
         for m in self.model.models.values():
             for v in m.definition.variables:
-                if v != DURATION:
-                    seen.setdefault(v, None)
+                for source in DERIVED_FROM.get(v, (v,)):
+                    if source != DURATION:
+                        seen.setdefault(source, None)
         return list(seen)
 
     def check_state_source(self, fields: list[str] | set[str]) -> None:
@@ -176,6 +184,13 @@ class DataDrivenController:
             return fallback, "fallback: network output is not finite", tuple(x)
         return duration, "model", tuple(x)
 
+    def _last_step_speed_mps(self, now: dict[str, float]) -> float:
+        """``v_step[in]``: the mean speed over the two phases just ended (the current speed before that)."""
+        if len(self._boundaries) < 3:
+            return now["v_cx"]
+        then, at = self._boundaries[-3], self._boundaries[-1]
+        return (at.state["p_cx"] - then.state["p_cx"]) / (at.t_s - then.t_s)
+
     def inputs(self, phase: str) -> np.ndarray:
         """The network input vector for the phase starting now (history as recorded so far)."""
         definition = self.model.models[phase].definition
@@ -191,6 +206,8 @@ class DataDrivenController:
                 back = -int(f.event)
                 have = len(self._durations) >= back
                 x[i] = self._durations[-back] if have else (nominal_other if back == 1 else nominal_same)
+            elif f.variable == STEP_SPEED and f.event == "in":
+                x[i] = self._last_step_speed_mps(now)
             elif f.event == "in":
                 x[i] = now[f.variable]
             elif f.event == "out":

@@ -14,6 +14,7 @@ Metrics per run (after the 12 s transient of §4.6.1 unless said otherwise):
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 from dataclasses import asdict, dataclass, field
@@ -29,7 +30,7 @@ from ballu_rt.sim.metrics import STEADY_STATE_START_S
 class Experiment:
     name: str
     title: str
-    controller: str               # "data-driven" or "pattern"
+    controller: str               # "data-driven", "expert" (the teacher, §4.2.1) or "pattern"
     mode: str = "2d"
     speed_mps: float = 0.18
     overrides: dict[str, str] = field(default_factory=dict)
@@ -59,6 +60,8 @@ EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment("fast", "commanded 0.32 m/s", "data-driven", speed_mps=0.32,
                dissertation="big steps, SS as long as it can; average height lower than nominal (Fig. "
                             "4.8 I, J)"),
+    Experiment("expert_2d", "automated expert (the teacher), 0.18 m/s, 2D", "expert",
+               dissertation="(no counterpart: the dissertation's teachers were human teleoperators)"),
     Experiment("pattern_2d", "pattern generator 0.94 s / 0.31 s, 2D", "pattern",
                dissertation="cyclic but irregular motion; the two legs behave differently; stabilizes "
                             "even from "
@@ -85,9 +88,22 @@ def apex_heights(t: np.ndarray, z: np.ndarray, vz: np.ndarray, after_s: float) -
     return z[cross] + w * (z[cross + 1] - z[cross])
 
 
+def commanded_phase_durations(t: np.ndarray, cmd_l: np.ndarray, cmd_r: np.ndarray, after_s: float
+                              ) -> dict[str, list[float]]:
+    """DS (both knees relaxed) and SS (one knee bent) durations from the knee commands, complete phases."""
+    ss = (np.asarray(cmd_l) > 0) | (np.asarray(cmd_r) > 0)
+    edges = np.flatnonzero(ss[1:] != ss[:-1]) + 1
+    out: dict[str, list[float]] = {"DS": [], "SS": []}
+    for a, b in itertools.pairwise(edges):
+        if t[a] >= after_s:
+            out["SS" if ss[a] else "DS"].append(float(t[b] - t[a]))
+    return out
+
+
 def run_one(exp: Experiment, cfg: EvalConfig, seed: int) -> dict[str, Any]:
     """One run of one experiment: the sim's summary plus this chapter's metrics and the trace columns."""
     from ballu_rt.control.data_driven import DataDrivenController
+    from ballu_rt.control.expert import Expert, ExpertParams
     from ballu_rt.control.pattern import PatternGenerator
     from ballu_rt.sim.metrics import summarize
     from ballu_rt.sim.simulator import BalluSim
@@ -97,6 +113,9 @@ def run_one(exp: Experiment, cfg: EvalConfig, seed: int) -> dict[str, Any]:
     if exp.controller == "data-driven":
         ctrl = DataDrivenController.from_file(cfg.model, exp.speed_mps, first_leg=("left", "right")[seed % 2])
         controller = ctrl
+    elif exp.controller == "expert":
+        ctrl = None
+        controller = Expert(ExpertParams(speed_mps=exp.speed_mps), first_leg=seed % 2, seed=seed)
     else:
         ctrl = None
         gen = PatternGenerator(first_leg=("left", "right")[seed % 2])
@@ -118,7 +137,7 @@ def run_one(exp: Experiment, cfg: EvalConfig, seed: int) -> dict[str, Any]:
         durations = {ph: [d.duration_s for d in decisions if d.phase == ph] for ph in ("DS", "SS")}
         fallbacks = ctrl.fallbacks
     else:
-        durations = {"DS": [gen.rest_s], "SS": [gen.actuation_s]}
+        durations = commanded_phase_durations(t, cols["cmd_L"], cols["cmd_R"], STEADY_STATE_START_S)
         fallbacks = 0
     metrics = {
         "speed_mps": v_mean,

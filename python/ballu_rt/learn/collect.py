@@ -36,6 +36,9 @@ class CollectConfig:
     seed: int = 0
     speed_range_mps: tuple[float, float] = (0.06, 0.22)
     perturb_probability: float = 0.15
+    perturbed_episodes: float = 0.5
+    """Fraction of episodes whose phases are perturbed; the others walk clean, so the data also holds the
+    expert's steady gait at each commanded speed (perturbations and their recoveries slow every gait down)."""
     mass_jitter: dict[str, float] = field(
         default_factory=lambda: {"pelvis.mass_kg": 0.05, "feet.mass_kg": 0.05})
     """Relative ± range per robot parameter, drawn uniformly per episode."""
@@ -50,7 +53,8 @@ def episode_setup(cfg: CollectConfig, episode: int) -> dict[str, Any]:
                           z_low_m=float(rng.uniform(0.58, 0.62)),
                           z_ref_m=float(rng.uniform(0.64, 0.68)),
                           ss_nominal_s=float(rng.uniform(0.86, 0.94)),
-                          perturb_probability=cfg.perturb_probability)
+                          perturb_probability=(cfg.perturb_probability
+                                               if rng.random() < cfg.perturbed_episodes else 0.0))
     return {"episode": episode, "sim_seed": int(rng.integers(2**31)), "expert_seed": int(rng.integers(2**31)),
             "first_leg": int(rng.integers(2)), "overrides": overrides, "expert": asdict(params)}
 

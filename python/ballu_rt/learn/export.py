@@ -45,9 +45,7 @@ def duration_model(model, norm: Normaliser, definition: StateDefinition, y_train
 
 def step_speed_mps(table: PhaseTable, rows: np.ndarray) -> np.ndarray:
     """Mean forward speed over one step: from the entry of the phase before ``rows`` to their exits."""
-    x, t = table.dataset.variables["p_cx"], table.dataset.t_s
-    a, b = table.start[rows - 1], table.stop[rows]
-    return (x[b] - x[a]) / (t[b] - t[a])
+    return table.step_speed_mps(rows, at_exit=True)
 
 
 def _calm(table: PhaseTable, rows: np.ndarray, label: str) -> np.ndarray:

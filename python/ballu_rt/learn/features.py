@@ -15,6 +15,14 @@ runs from boundary ``b_k`` (its entry) to ``b_{k+1}`` (its exit). For the curren
 The exit of an earlier phase is the entry of the next one, so ``[in-1]`` and ``[in-2]`` cover every "entry and
 exit of the adjacent and same-type phase" of §4.2.2 without listing one sample twice.
 
+One candidate is derived rather than sampled: ``v_step``, the pelvis's mean forward speed over the step that
+ends at a boundary (the two phases before it: one DS and one SS): x(b_k) − x(b_{k−2}) over
+t(b_k) − t(b_{k−2}).
+Within a step the pelvis speeds up and slows down, so an instantaneous ``v_cx[out]`` equal to a commanded
+*mean* speed names a state the robot reaches only at some other speed; ``v_step[out]`` is what a speed
+command means, and at run time its desired value is the command itself. ``v_step[in]`` is the last step's
+speed (the expert's v̄). It is read at ``in`` and ``out`` only.
+
 A :class:`StateDefinition` is a phase plus an ordered list of features: the network's input layout. Its hash
 goes into the model file, so a model trained on one definition cannot silently be fed another.
 
@@ -77,8 +85,18 @@ TABLE_4_1: dict[str, str] = {
 swing leg (S) is the actuated leg in SS and, in DS, the leg that swings next (legs alternate); the other is
 the support leg (T). Both the data and the controller know the roles from the commands alone."""
 
+STEP_SPEED = "v_step"
+DERIVED: dict[str, str] = {
+    STEP_SPEED: "mean forward speed of the pelvis over the step (DS + SS) ending at the boundary",
+}
+"""Candidates computed from a phase's boundaries instead of read from one sample (module docstring)."""
+DERIVED_EVENTS = ("in", "out")
+DERIVED_FROM: dict[str, tuple[str, ...]] = {STEP_SPEED: ("p_cx",)}
+"""The sampled variables a derived one is computed from (what a state source must provide)."""
+
 DESIRABLE: frozenset[str] = frozenset({"p_cz", "v_cx", "v_cz", "p_bx", "v_bx", "alpha_p", "beta_p", "gamma_p",
-                                        "s", "p_FFx", "p_FFz", "p_HFx", "p_HFz", "q_n", "w_n"})
+                                        "s", "p_FFx", "p_FFz", "p_HFx", "p_HFz", "q_n", "w_n",
+                                        STEP_SPEED})
 """Variables whose *exit* value can be a goal (§4.4: x_out is the desired state): the body's and the feet's
 state. A joint's, motor's or actuation clock's value at the exit is a consequence of the commanded timing —
 fed as a 'desired' value it would only restate the duration — so those are candidates at entries only."""
@@ -104,6 +122,9 @@ class Feature:
                     f"feature '{self.name}': a duration is only known for phase -1 or -2")
         elif self.event not in EVENTS:
             raise StateDefinitionError(f"feature '{self.name}': event must be one of {', '.join(EVENTS)}")
+        elif self.variable in DERIVED and self.event not in DERIVED_EVENTS:
+            raise StateDefinitionError(
+                f"feature '{self.name}': {self.variable} is known at {' and '.join(DERIVED_EVENTS)} only")
 
     @property
     def name(self) -> str:
@@ -127,10 +148,12 @@ class Feature:
 
 
 def candidate_features(variables: list[str] | tuple[str, ...]) -> list[Feature]:
-    """Every feature §4.2.2 scores: each variable at every boundary (exits only of ``DESIRABLE`` ones), plus
-    the two earlier durations."""
+    """Every feature §4.2.2 scores: each variable at every boundary (exits only of ``DESIRABLE`` ones), the
+    two earlier durations, and the derived variables whose sources are among ``variables``."""
     out = [Feature(DURATION, str(ref)) for ref in DURATION_REFS]
     out += [Feature(var, ev) for var in variables for ev in EVENTS if ev != "out" or var in DESIRABLE]
+    out += [Feature(var, ev) for var, sources in DERIVED_FROM.items() if set(sources) <= set(variables)
+            for ev in DERIVED_EVENTS]
     return out
 
 
@@ -201,6 +224,7 @@ class StateDefinition:
     def check_available(self, variables: set[str] | frozenset[str] | list[str]) -> None:
         """Raise naming the first variable this definition needs that the state source does not provide."""
         have = set(variables)
+        have |= {var for var, sources in DERIVED_FROM.items() if set(sources) <= have}
         for f in self.features:
             if f.variable != DURATION and f.variable not in have:
                 raise StateDefinitionError(

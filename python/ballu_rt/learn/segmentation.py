@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ballu_rt.learn.dataset import Dataset, DatasetError
-from ballu_rt.learn.features import DURATION, PHASES, Feature
+from ballu_rt.learn.features import DURATION, PHASES, STEP_SPEED, Feature
 
 _EVENT_OFFSET = {"in": 0, "out": 1, "in-1": -1, "in-2": -2}
 
@@ -51,6 +51,8 @@ class PhaseTable:
         """The feature's value for each phase in ``rows`` (which must be usable phases)."""
         if feature.variable == DURATION:
             return self.duration_s[rows + int(feature.event)]
+        if feature.variable == STEP_SPEED:
+            return self.step_speed_mps(rows, at_exit=feature.event == "out")
         try:
             col = self.dataset.variables[feature.variable]
         except KeyError:
@@ -60,6 +62,13 @@ class PhaseTable:
         if offset == 1:
             return col[self.stop[rows]]
         return col[self.start[rows + offset]]
+
+    def step_speed_mps(self, rows: np.ndarray, at_exit: bool) -> np.ndarray:
+        """``v_step``: the mean forward speed over the two phases before the boundary (entry, or exit)."""
+        x, t = self.dataset.variables["p_cx"], self.dataset.t_s
+        end = self.stop[rows] if at_exit else self.start[rows]
+        begin = self.start[rows - 1] if at_exit else self.start[rows - 2]
+        return (x[end] - x[begin]) / (t[end] - t[begin])
 
     def matrix(self, features: list[Feature] | tuple[Feature, ...], kind: int | str
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
