@@ -37,7 +37,8 @@ def test_pipeline_collects_selects_trains_exports_and_walks(tmp_path):
                          workers=2, check_walk_s=30.0)
     report = run(tmp_path, cfg, progress=False)
     for name in ("dataset.npz", "controller.npz", "selection.json", "fig4_2_scores.png",
-                 "fig4_3_predictions.png", "report.md", "report.json", "grid_DS.json", "grid_SS.json"):
+                 "fig4_3_predictions.png", "report.md", "report.json", "grid_DS.json", "grid_SS.json",
+                 "selection_shortlist.png"):
         assert (tmp_path / name).is_file(), name
     assert report["dataset"]["usable_phases"]["DS"] > 50 and report["dataset"]["usable_phases"]["SS"] > 50
     for phase in ("DS", "SS"):

@@ -16,7 +16,7 @@ from ballu_rt.learn.collect import CollectConfig, collect
 from ballu_rt.learn.dataset import Dataset
 from ballu_rt.learn.features import DISSERTATION_DS, DISSERTATION_SS, PHASES, StateDefinition
 from ballu_rt.learn.segmentation import PhaseTable, segment
-from ballu_rt.learn.selection import SelectionConfig, markdown, plot_scores, select
+from ballu_rt.learn.selection import SelectionConfig, markdown, plot_scores, plot_shortlist, select
 
 DISSERTATION_TEST_MSE = {"SS": 0.7222, "DS": 0.2177}
 """§4.3: the test errors of the dissertation's networks (unit not stated; see ``learn.training``)."""
@@ -106,9 +106,12 @@ def run(out_dir: str | Path, cfg: PipelineConfig, dataset: str | Path | None = N
     selection = select(table, cfg.selection)
     (out / "selection.json").write_text(json.dumps({p: s.to_json() for p, s in selection.items()}, indent=1))
     plot_scores(selection, out / "fig4_2_scores.png")
+    plot_shortlist(selection, out / "selection_shortlist.png")
     report["selection"] = {p: {"selected": s.selected, "variables": s.selected_variables,
                                "objective": s.objective, "dissertation_objective": s.dissertation_objective,
-                               "comparison": s.comparison(), "combinations": s.n_combinations}
+                               "comparison": s.comparison(), "combinations": s.n_combinations,
+                               "rank_selected": s.rank_selected, "reason": s.reason, "cv": s.cv,
+                               "candidates": len(s.candidates), "wall_s": s.wall_s}
                            for p, s in selection.items()}
 
     trained: dict[str, dict[str, Any]] = {}
@@ -172,7 +175,8 @@ def report_markdown(report: dict[str, Any], selection) -> str:
              f"{d['episodes']} episodes, {d['phase_changes']} phase changes "
              f"(usable phases {d['usable_phases']}); the dissertation had 149291 samples and 1585 phase "
              "changes.", "", "## State selection (§4.2)", "",
-             markdown(selection), "", "![Fig. 4.2](fig4_2_scores.png)", "", "## Training (§4.3)", "",
+             markdown(selection), "", "![Fig. 4.2](fig4_2_scores.png)",
+             "![Short list: CV error against rank R²](selection_shortlist.png)", "", "## Training (§4.3)", "",
              "| phase | hidden layers × units | lr | epochs | test MSE (s²) | test MSE standardised (1−R²) | "
              "dissertation's state, same hyperparameters (standardised) | dissertation's test error |",
              "|---|---|---|---|---|---|---|---|"]
