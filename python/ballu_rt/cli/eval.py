@@ -15,6 +15,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=40.0, metavar="S", help="per run (default 40)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="start states (default 0 1 2)")
     p.add_argument("--only", nargs="+", default=[], metavar="NAME", help="run only these experiments")
+    p.add_argument("--speed-trim-gain", type=float, default=0.5, metavar="K",
+                   help="k of the speed trim in the *_trim experiments (default 0.5)")
     p.add_argument("--workers", type=int, default=None)
     p.set_defaults(func=_eval)
 
@@ -29,7 +31,7 @@ def _eval(args: argparse.Namespace) -> int:
         if name not in known:
             raise BalluError(f"unknown experiment {name!r} (known: {', '.join(sorted(known))})")
     cfg = EvalConfig(model=args.model, duration_s=args.duration, seeds=tuple(args.seeds),
-                     only=tuple(args.only))
+                     only=tuple(args.only), speed_trim_gain=args.speed_trim_gain)
     report = evaluate(args.out, cfg, workers=args.workers)
     print(f"wrote {args.out}/report.md ({len(report['runs'])} runs)")
     return 0

@@ -6,6 +6,13 @@ commanded speed), and what happened in the two phases before (``[in-1]``, ``[in-
 ``t_phase[-2]``), and answers how long the phase must last. DS relaxes both knees; SS bends one knee, the legs
 taking turns. Actuation is binary, so the durations are the only control.
 
+Speed trim (optional, off by default; not in §4.4): the networks reach a commanded speed only as far as
+the desired exit state they are asked for leads them — from the states of a slower gait, the typical exit
+of a faster one is more than one phase away, and the loop settles below the command. With
+``speed_trim_gain`` > 0 the speed the reference is read at is corrected once per step, at every DS start,
+by the measured error of the last step (an integral loop): v_ref ← v_ref + k·(v_cmd − v_step), bounded to
+``speed_trim_bounds`` times the command. The networks and their inputs are unchanged.
+
 Safety: a state that is not finite, or misses a variable the networks need, never reaches a network. The phase
 then lasts as long as the pattern generator's (§4.5.1: 0.31 s DS, 0.94 s SS), which walks on its own, and the
 decision is logged as a fallback.
@@ -47,6 +54,7 @@ class Decision:
     swing_leg: int          # 0 left / 1 right in SS, -1 in DS
     source: str             # "model" or the reason for falling back
     inputs: tuple[float, ...] = ()
+    reference_mps: float = math.nan  # the speed the desired exit was read at (the command, or trimmed)
 
 
 @dataclass
@@ -65,6 +73,8 @@ class DataDrivenController:
         first_leg: the leg of the first SS when the state does not say which foot is behind.
         fallback_ds_s / fallback_ss_s: phase durations when the state cannot be trusted.
         desired_overrides: fixed desired exit values, e.g. ``{"p_cz": 0.64}``, instead of the reference.
+        speed_trim_gain: k of the speed trim (0: off, the plain §4.4 composition); per step, m/s per m/s.
+        speed_trim_bounds: the trimmed reference speed stays within these multiples of the command.
     """
 
     model: ControllerModel
@@ -73,6 +83,8 @@ class DataDrivenController:
     fallback_ds_s: float = DEFAULT_REST_S
     fallback_ss_s: float = DEFAULT_ACTUATION_S
     desired_overrides: dict[str, float] = field(default_factory=dict)
+    speed_trim_gain: float = 0.0
+    speed_trim_bounds: tuple[float, float] = (0.5, 2.5)
     decisions: list[Decision] = field(default_factory=list, init=False)
 
     def __post_init__(self) -> None:
@@ -80,6 +92,8 @@ class DataDrivenController:
             raise ValueError(f"first_leg must be one of {LEGS}, got {self.first_leg!r}")
         if not math.isfinite(self.speed_mps):
             raise ValueError(f"speed_mps must be finite, got {self.speed_mps}")
+        if not (math.isfinite(self.speed_trim_gain) and self.speed_trim_gain >= 0):
+            raise ValueError(f"speed_trim_gain must be finite and >= 0, got {self.speed_trim_gain}")
         self.reset()
 
     @classmethod
@@ -117,6 +131,7 @@ class DataDrivenController:
         self._boundaries: list[_Boundary] = []   # entries of the phases so far (most recent last)
         self._durations: list[float] = []         # durations of the completed phases
         self.fallbacks = 0
+        self.reference_mps = self.speed_mps   # the speed the desired exit is read at (trimmed, if on)
 
     # -- the loop -------------------------------------------------------------------------------------------
     def command(self, t_s: float, obs: Mapping[str, float]) -> tuple[int, int]:
@@ -154,6 +169,8 @@ class DataDrivenController:
         except (KeyError, TypeError, ValueError) as err:
             state, missing = {}, err
         self._boundaries.append(_Boundary(t_s, state))
+        if phase == 0 and missing is None:
+            self._trim_reference(state)
         if missing is not None:
             duration, source, inputs = self._fallback(name), f"fallback: state source lacks {missing}", ()
         else:
@@ -161,7 +178,7 @@ class DataDrivenController:
         self._phase, self._start_s, self._duration_s = phase, t_s, duration
         if source != "model":
             self.fallbacks += 1
-        self.decisions.append(Decision(t_s, name, duration, self._swing, source, inputs))
+        self.decisions.append(Decision(t_s, name, duration, self._swing, source, inputs, self.reference_mps))
 
     def _fallback(self, phase: str) -> float:
         return self.fallback_ds_s if phase == "DS" else self.fallback_ss_s
@@ -183,6 +200,20 @@ class DataDrivenController:
         if not math.isfinite(duration):
             return fallback, "fallback: network output is not finite", tuple(x)
         return duration, "model", tuple(x)
+
+    def _trim_reference(self, now: dict[str, float]) -> None:
+        """One step of the speed trim (module docstring); a state it cannot use leaves the reference."""
+        if self.speed_trim_gain == 0.0 or len(self._boundaries) < 3:
+            return
+        try:
+            v_step = self._last_step_speed_mps(now)
+        except KeyError:          # a boundary of the last step had no usable state
+            return
+        if not math.isfinite(v_step):
+            return
+        lo, hi = sorted(b * self.speed_mps for b in self.speed_trim_bounds)
+        ref = self.reference_mps + self.speed_trim_gain * (self.speed_mps - v_step)
+        self.reference_mps = float(min(max(ref, lo), hi))
 
     def _last_step_speed_mps(self, now: dict[str, float]) -> float:
         """``v_step[in]``: the mean speed over the two phases just ended (the current speed before that)."""
@@ -212,7 +243,7 @@ class DataDrivenController:
                 x[i] = now[f.variable]
             elif f.event == "out":
                 x[i] = (self.desired_overrides[f.variable] if f.variable in self.desired_overrides
-                        else self.model.desired(phase, f.variable, self.speed_mps))
+                        else self.model.desired(phase, f.variable, self.reference_mps))
             else:
                 back = 1 if f.event == "in-1" else 2
                 have = len(self._boundaries) > back

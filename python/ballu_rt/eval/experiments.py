@@ -35,6 +35,7 @@ class Experiment:
     speed_mps: float = 0.18
     overrides: dict[str, str] = field(default_factory=dict)
     dissertation: str = ""
+    speed_trim: bool = False      # data-driven with the speed trim of ``control.data_driven`` (not in §4.4)
 
 
 EXPERIMENTS: tuple[Experiment, ...] = (
@@ -60,6 +61,14 @@ EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment("fast", "commanded 0.32 m/s", "data-driven", speed_mps=0.32,
                dissertation="big steps, SS as long as it can; average height lower than nominal (Fig. "
                             "4.8 I, J)"),
+    Experiment("nominal_2d_trim", "nominal, 0.18 m/s, 2D, with speed trim", "data-driven", speed_trim=True,
+               dissertation="(not in the dissertation: §4.4 plus an integral trim of the reference speed)"),
+    Experiment("nominal_3d_trim", "nominal, 0.18 m/s, 3D, with speed trim", "data-driven", mode="3d",
+               speed_trim=True, dissertation="(not in the dissertation)"),
+    Experiment("slow_trim", "commanded 0.10 m/s, with speed trim", "data-driven", speed_mps=0.10,
+               speed_trim=True, dissertation="(not in the dissertation)"),
+    Experiment("fast_trim", "commanded 0.32 m/s, with speed trim", "data-driven", speed_mps=0.32,
+               speed_trim=True, dissertation="(not in the dissertation)"),
     Experiment("expert_2d", "automated expert (the teacher), 0.18 m/s, 2D", "expert",
                dissertation="(no counterpart: the dissertation's teachers were human teleoperators)"),
     Experiment("pattern_2d", "pattern generator 0.94 s / 0.31 s, 2D", "pattern",
@@ -78,6 +87,8 @@ class EvalConfig:
     seeds: tuple[int, ...] = (0, 1, 2)
     robot: str = "ballu2"
     only: tuple[str, ...] = ()
+    speed_trim_gain: float = 0.5
+    """k of the speed trim in the ``speed_trim`` experiments (per step, m/s per m/s of error)."""
 
 
 def apex_heights(t: np.ndarray, z: np.ndarray, vz: np.ndarray, after_s: float) -> np.ndarray:
@@ -111,7 +122,8 @@ def run_one(exp: Experiment, cfg: EvalConfig, seed: int) -> dict[str, Any]:
 
     sim = BalluSim(cfg.robot, exp.mode, overrides=exp.overrides or None)
     if exp.controller == "data-driven":
-        ctrl = DataDrivenController.from_file(cfg.model, exp.speed_mps, first_leg=("left", "right")[seed % 2])
+        ctrl = DataDrivenController.from_file(cfg.model, exp.speed_mps, first_leg=("left", "right")[seed % 2],
+                                              speed_trim_gain=cfg.speed_trim_gain if exp.speed_trim else 0.0)
         controller = ctrl
     elif exp.controller == "expert":
         ctrl = None

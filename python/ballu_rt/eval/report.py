@@ -87,7 +87,7 @@ def plots(results: list[dict[str, Any]], out: Path) -> list[Path]:
     fig.savefig(files[-1], dpi=110)
     plt.close(fig)
     # Fig. 4.13: top views in 3D
-    three = [n for n in names if n.endswith("_3d")]
+    three = [n for n in names if "3d" in n.split("_")]
     if three:
         fig, axes = plt.subplots(1, len(three), figsize=(6 * len(three), 5), squeeze=False)
         for ax, name in zip(axes[0], three, strict=True):
@@ -134,7 +134,7 @@ def evaluate(out_dir: str | Path, cfg: EvalConfig, workers: int | None = None,
     files = [p.name for p in plots(results, out)]
     write_results(results, out)
     report = {"config": {"model": str(cfg.model), "duration_s": cfg.duration_s, "seeds": list(cfg.seeds),
-                         "robot": cfg.robot},
+                         "robot": cfg.robot, "speed_trim_gain": cfg.speed_trim_gain},
               "experiments": agg, "runs": [{k: r[k] for k in ("experiment", "seed", "metrics", "summary")}
                                            for r in results],
               "figures": files}

@@ -67,7 +67,7 @@ class ControllerNode(Node):
             self.state = self.reader(a.state_channel)
         self.policy = make_policy(a.policy, pattern=self.pattern, model=a.model, speed_mps=a.speed_mps,
                                   state_fields=list(self.state.dtype.names) if self.state is not None else [],
-                                  first_leg=a.first_leg)
+                                  first_leg=a.first_leg, speed_trim_gain=a.speed_trim_gain)
 
     def read_state(self) -> dict[str, float] | None:
         """The newest record of the state channel as a dict (None until the first one)."""
