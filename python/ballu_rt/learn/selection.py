@@ -407,7 +407,8 @@ def cv_error(x: np.ndarray, y: np.ndarray, folds: list[np.ndarray], kind: str, s
             model = make_regressor(kind, seed)
             model.fit(x[train], (y[train] - mean) / std)
             pred = model.predict(x[test]) * std + mean
-            out.append(float(np.mean((pred - y[test]) ** 2)) / var)
+            err = float(np.mean((pred - y[test]) ** 2)) / var
+            out.append(err if np.isfinite(err) else np.inf)   # a diverged fit ranks last, not first
     return np.array(out)
 
 
