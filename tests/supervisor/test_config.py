@@ -69,9 +69,8 @@ def test_good_file_parses_in_dependency_order(tmp_path: Path) -> None:
 
 def test_shipped_launch_files_are_valid() -> None:
     root = Path(__file__).resolve().parents[2] / "config"
-    for name in ("sim.yaml", "onboard.yaml", "offboard.yaml"):
-        if (root / name).exists():
-            load_launch(root / name)
+    for name in ("sim.yaml", "sim-data-driven.yaml", "onboard.yaml", "offboard.yaml"):
+        load_launch(root / name)
 
 
 @pytest.mark.parametrize(("text", "line", "key", "words"), [

@@ -1,0 +1,44 @@
+# The simulated robot walking with the data-driven controller of chapter 4 (§4.4) instead of the pattern
+# generator: the same lockstep stack as sim.yaml, the controller reading the simulator's Table 4.1 state.
+#
+#   ballu-rt up config/sim-data-driven.yaml --duration 40
+#
+# The controller runs with the speed trim (--speed-trim-gain 0.5, ballu_rt.control.data_driven): without it
+# the networks settle below the commanded 0.18 m/s (about 0.11 m/s here). Set the gain to 0 for §4.4 as
+# printed.
+#
+# The model file is the one `ballu-rt learn run --out out/learn --seed 0 --grid medium` produced at this
+# commit (config/controllers/README.md says how it was made and how it walks). To try your own, point
+# --model at out/learn/controller.npz. A model that cannot be read, or a state it cannot use, makes the
+# controller fall back to the pattern generator and say why (events channel, proc/controller.log).
+namespace: sim
+channels: channels.yaml
+clock: sim
+run_dir: out/sim-data-driven
+defaults:
+  restart: {policy: on-failure, backoff_s: 0.5, backoff_max_s: 5.0, max_restarts: 5, window_s: 60}
+  stop_timeout_s: 5.0
+external_writers: [teleop]      # written by a hand-started teleop node, if any
+processes:
+  logger:
+    module: ballu_rt.nodes.logger
+    args: [--tick-after, controller, --out, "{run_dir}/log"]
+    reads: [clock, sim_observation, sim_truth, knee_cmd, imu, joint_enc, tof, sim_qpos, sim_info, events]
+  controller:
+    module: ballu_rt.nodes.controller
+    rate_hz: 100
+    args: [--robot, ballu2, --policy, data-driven, --model, "{config_dir}/controllers/ballu2-2d.npz",
+           --speed-mps, "0.18", --speed-trim-gain, "0.5", --state-channel, sim_observation]
+    reads: [clock, teleop, sim_observation]
+    writes: [knee_cmd]
+  sim_bridge:
+    module: ballu_rt.nodes.sim_bridge
+    after: [logger, controller]
+    clock: wall                 # it makes the clock
+    args: [--robot, ballu2, --mode, "2d", --seed, "0", --lockstep-with, "controller,logger"]
+    reads: [knee_cmd]
+    writes: [clock, imu, joint_enc, tof, sim_truth, sim_observation, sim_qpos, sim_info]
+    required: true              # when the simulation ends (its duration), the run ends
+after_stop:
+  - module: ballu_rt.cli
+    args: [log, plot, "{run_dir}/log", --out, "{run_dir}/plots", --video]
