@@ -554,6 +554,12 @@ def plot_scores(result: dict[str, PhaseSelection], path: str | Path, top: int = 
         ax.set_title(f"{phase}: {sel.n_phases} phases; selected (outlined): {', '.join(sel.selected)}",
                      fontsize=9)
         ax.set_ylim(0, 1)
+    return _save(fig, path)
+
+
+def _save(fig, path: str | Path) -> Path:
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -586,12 +592,7 @@ def plot_shortlist(result: dict[str, PhaseSelection], path: str | Path) -> Path:
         ax.set_title(f"{phase}: {len(sel.candidates)} candidates (numbers: size); black: chosen; "
                      "red square: dissertation's", fontsize=8)
         ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def markdown(result: dict[str, PhaseSelection]) -> str:
