@@ -4,8 +4,8 @@
 #   ballu-rt up config/sim-data-driven.yaml --duration 40
 #
 # The controller runs with the speed trim (--speed-trim-gain 0.5, ballu_rt.control.data_driven): without it
-# the networks settle below the commanded 0.18 m/s (about 0.11 m/s here). Set the gain to 0 for §4.4 as
-# printed.
+# the networks settle below the commanded 0.18 m/s (about 0.13 m/s here; 0.16 with it). Set the gain to 0
+# for §4.4 as printed.
 #
 # The model file is the one `ballu-rt learn run --out out/learn --seed 0 --grid medium` produced at this
 # commit (config/controllers/README.md says how it was made and how it walks). To try your own, point

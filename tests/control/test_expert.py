@@ -139,3 +139,25 @@ def test_single_support_ends_just_past_the_swing_apex():
     back_s = p.apex_back_m / 0.05
     assert 0.6 + back_s - 0.011 <= ss <= 0.6 + back_s + 0.021
     assert ss < e.swing_time_s()
+
+
+def _ss_duration(z: float, seconds: float = 4.0) -> float:
+    """Length of the first SS when the pelvis stays at ``z`` and the swing foot keeps moving forward."""
+    e = Expert(ExpertParams(speed_mps=0.18))
+    dt, t, ss_start = 0.01, 0.0, None
+    while t < seconds:
+        elapsed = t - ss_start if ss_start is not None else 0.0
+        e(t, _obs(t, -0.1 + 0.2 * elapsed, z=z))
+        if e.phase == 1 and ss_start is None:
+            ss_start = t
+        if ss_start is not None and e.phase == 0:
+            return t - ss_start
+        t = round(t + dt, 10)
+    raise AssertionError("SS never ended")
+
+
+def test_a_low_pelvis_swings_shorter():
+    p = ExpertParams(speed_mps=0.18)
+    high, low = _ss_duration(0.70), _ss_duration(p.z_ss_ref_m - 0.04)
+    assert high == pytest.approx(p.ss_max_s, abs=0.015)          # no apex, not low: the swing-time cap
+    assert low == pytest.approx(p.ss_max_s - p.ss_height_gain_s_per_m * 0.04, abs=0.015)

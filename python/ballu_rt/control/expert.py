@@ -4,17 +4,17 @@ It uses the two phases the way the operators did (§3.2.4–3.2.6), timed around
 regular pattern (§4.5.1: 0.31 s rest, 0.94 s actuation), which is the fastest gait this model walks:
 
 * **double support raises the pelvis** (§3.2.4.1): DS lasts ``ds_nominal_s`` plus ``k_z`` seconds per metre
-  the pelvis entered below ``z_ref_m`` (a low pelvis rests longer, a high one shorter), within
+  the pelvis is below ``z_ref_m`` ``ds_min_s`` into the phase (a low pelvis rests longer), within
   [``ds_min_s``, ``ds_max_s``], and is held further while the pelvis is below ``z_low_m`` and still rising;
 * **single support lowers it and gains speed** (§3.2.4.2, §3.2.5): the hind leg is lifted and swings for
   T_ss = T_0 − k_ff·(v_0 − v_des) + trim, the trim integrating the speed error once per step: a slow command
   takes short swings and tiny steps, the nominal one swings near 0.94 s; longer swings lose speed here, so
-  T_ss is capped (the expert saturates near the pattern's speed). SS ends at the swing's forward apex at the
-  latest — the swing foot, relative to the pelvis, has started back by ``apex_back_m`` — since a leg held
-  past it swings back and the step shrinks (the speed cliff past 0.94 s of the pattern generator). SS ends
-  early when the pelvis sinks to
-  ``z_bottom_m`` (a sink-down is the one "fall" BALLU has, §3.2.2) and, when the robot is faster than
-  commanded, once the swing foot reaches the footstep target of Eq. 3.2 measured from the pelvis,
+  T_ss is capped (the expert saturates near the pattern's speed), and shortened when the pelvis is low.
+  SS ends at the swing's forward apex at the latest — the swing foot, relative to the pelvis, has started
+  back by ``apex_back_m`` — since a leg held past it swings back and the step shrinks (the speed cliff past
+  0.94 s of the pattern generator). SS ends early when the pelvis sinks to ``z_bottom_m`` (a sink-down
+  is the one "fall" BALLU has, §3.2.2) and, when the robot is faster than commanded, once the swing foot
+  reaches the footstep target of Eq. 3.2 measured from the pelvis,
   x_f = ½·v·T_s − k_v·(v − v_des) (BALLU's sign: a slow robot steps further, a fast one closer);
 * legs alternate, actuation is binary.
 
@@ -44,7 +44,9 @@ class ExpertParams:
     speed_mps: float = 0.18
     z_low_m: float = 0.60            # DS is held past nominal while the pelvis is below this and still rising
     z_ref_m: float = 0.66            # the DS entry height at which DS lasts ds_nominal_s
-    ds_height_gain_s_per_m: float = 4.0  # k_z: DS seconds added per metre the pelvis entered below z_ref_m
+    z_ss_ref_m: float = 0.64         # SS swings shorter when the pelvis is below this ss_min_s into SS ...
+    ss_height_gain_s_per_m: float = 8.0  # ... by k_zs seconds per metre below it (§4.6.2.1)
+    ds_height_gain_s_per_m: float = 4.0  # k_z: DS seconds added per metre below z_ref_m, ds_min_s into DS
     z_bottom_m: float = 0.56         # SS ends early when the pelvis sinks this low
     ds_nominal_s: float = 0.31       # the pattern generator's rest (§4.5.1): the anchor of DS
     ds_min_s: float = 0.15
@@ -94,6 +96,7 @@ class Expert:
         self._cycle_start: tuple[float, float] | None = None
         self._x = 0.0
         self._trim = 0.0                      # integral speed trim of the swing time
+        self._ss_z_m: float | None = None     # the pelvis height ss_min_s into the current SS
 
     # -- what the collector records ------------------------------------------------------------------------
     @property
@@ -135,6 +138,7 @@ class Expert:
         self._lifted = False
         self._swing_front_m = -np.inf   # the swing foot's most forward point, relative to the pelvis
         self._ds_target_s: float | None = None
+        self._ss_z_m: float | None = None
         if phase == 0:
             if self._cycle_start is not None and t_s > self._cycle_start[0]:
                 self._speed = (self._x - self._cycle_start[1]) / (t_s - self._cycle_start[0])
@@ -165,13 +169,17 @@ class Expert:
         if self._phase == 0:
             if elapsed < p.ds_min_s:
                 return False
-            if self._ds_target_s is None:   # decided at the phase's first tick, from the entry height
+            if self._ds_target_s is None:
+                # decided ds_min_s into DS, from the height then: by that time the straightening knees have
+                # shown how the rise goes (deciding from the height at the switch itself walks worse here)
                 self._ds_target_s = self.rest_time_s(z)
             # at the target, unless the pelvis is still low and rising: then DS keeps raising it
             still_rising_low = z < p.z_low_m and vz > 0.0
             return elapsed >= p.ds_max_s or (elapsed >= self._ds_target_s and not still_rising_low)
         if elapsed < p.ss_min_s:
             return False
+        if self._ss_z_m is None:            # like DS: the height ss_min_s into the phase sets its length
+            self._ss_z_m = z
         self._lifted |= max(obs["p_FF_z"], obs["p_HF_z"]) >= LIFTED_M
         t_ss = self.swing_time_s()
         # Eq. 3.2 as a brake: a robot faster than commanded puts its foot down once it reaches x_f
@@ -192,12 +200,16 @@ class Expert:
     def swing_time_s(self) -> float:
         """§3.2.5's swing-time lever around the pattern's actuation time, within [ss_min_s, ss_max_s].
 
-        T_ss = T_0 − k_ff·(v_0 − v_des) + trim, the trim integrating k_T·(v_des − v̄) once per step. In this
-        model the swing is tuned near T_0: a shorter swing makes shorter, slower steps (§4.5.2's tiny steps at
+        T_ss = T_0 − k_ff·(v_0 − v_des) + trim − k_zs·max(0, z_ss_ref − z), the trim integrating
+        k_T·(v_des − v̄) once per step, the last term swinging shorter when the pelvis is low ``ss_min_s`` into
+        SS — what the operators did when the robot got heavier (§4.6.2.1: minimal SS, long DS). In this model
+        the swing is tuned near T_0: a shorter swing makes shorter, slower steps (§4.5.2's tiny steps at
         low speed), a swing held past ``ss_max_s`` loses speed (the leg swings back), hence the ceiling.
         """
         p = self.params
-        return float(np.clip(self._feedforward_swing_s() + self._trim, p.ss_min_s, p.ss_max_s))
+        low_m = max(0.0, p.z_ss_ref_m - self._ss_z_m) if self._ss_z_m is not None else 0.0
+        t = self._feedforward_swing_s() + self._trim - p.ss_height_gain_s_per_m * low_m
+        return float(np.clip(t, p.ss_min_s, p.ss_max_s))
 
     def _feedforward_swing_s(self) -> float:
         p = self.params
