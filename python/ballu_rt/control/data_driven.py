@@ -69,7 +69,7 @@ class DataDrivenController:
 
     Args:
         model: both phase networks with their desired-exit reference (``ControllerModel.load``).
-        speed_mps: the commanded forward speed (``v_cx[out]`` of both networks).
+        speed_mps: the commanded mean forward speed; the desired exit state is the reference read at it.
         first_leg: the leg of the first SS when the state does not say which foot is behind.
         fallback_ds_s / fallback_ss_s: phase durations when the state cannot be trusted.
         desired_overrides: fixed desired exit values, e.g. ``{"p_cz": 0.64}``, instead of the reference.
