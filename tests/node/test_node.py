@@ -8,6 +8,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -72,28 +73,16 @@ def bus(request: pytest.FixtureRequest):
     Bus.remove(ns)
 
 
-_started: list[subprocess.Popen] = []
-
-
-@pytest.fixture(autouse=True)
-def _kill_leftovers():
-    """A failing test must not leave its probe running."""
-    yield
-    while _started:
-        proc = _started.pop()
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-
-
-def start_probe(bus, tmp_path: Path, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen:
-    script = tmp_path / "probe.py"
-    script.write_text(NODE_SOURCE)
-    proc = subprocess.Popen([sys.executable, str(script), "--bus", bus.namespace, *args],
-                            env={**os.environ, **(env or {})}, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    _started.append(proc)
-    return proc
+@pytest.fixture
+def start_probe(bus, tmp_path: Path, spawn) -> Callable[..., subprocess.Popen]:
+    """``start_probe(*args, env=None)``: the probe node on ``bus``, killed after the test."""
+    def start(*args: str, env: dict[str, str] | None = None) -> subprocess.Popen:
+        script = tmp_path / "probe.py"
+        script.write_text(NODE_SOURCE)
+        return spawn([sys.executable, str(script), "--bus", bus.namespace, *args],
+                     env={**os.environ, **(env or {})}, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                     text=True)
+    return start
 
 
 def heartbeat(bus) -> np.void | None:
@@ -110,9 +99,9 @@ def wait_for(pred, timeout_s: float = 20.0):
     raise AssertionError("timed out")
 
 
-def test_fixed_rate_loop_heartbeat_and_clean_sigterm(bus, tmp_path: Path) -> None:
+def test_fixed_rate_loop_heartbeat_and_clean_sigterm(bus, tmp_path: Path, start_probe) -> None:
     marker = tmp_path / "teardown"
-    proc = start_probe(bus, tmp_path, "--marker", str(marker))
+    proc = start_probe("--marker", str(marker))
     rec = wait_for(lambda: (h := heartbeat(bus)) is not None and h["loops"] >= 50 and h)
     assert rec["pid"] == proc.pid and rec["state"] == hb.RUNNING and rec["target_rate_hz"] == 200.0
     assert rec["sim_time_ns"] == -1  # wall clock
@@ -127,8 +116,8 @@ def test_fixed_rate_loop_heartbeat_and_clean_sigterm(bus, tmp_path: Path) -> Non
     assert not info["out"]["writer_alive"]  # the claim was released
 
 
-def test_sim_clock_steps_at_its_rate_in_simulated_time_and_acks_every_tick(bus, tmp_path: Path) -> None:
-    proc = start_probe(bus, tmp_path, "--clock", "sim", "--rate-hz", "50", "--name", "probe")
+def test_sim_clock_steps_at_its_rate_in_simulated_time_and_acks_every_tick(bus, start_probe) -> None:
+    proc = start_probe("--clock", "sim", "--rate-hz", "50", "--name", "probe")
     clock = bus.writer("clock")
     out = bus.reader("out", start="oldest")
     partner = TickPartner(bus, "probe", timeout_s=10.0)
@@ -150,22 +139,22 @@ def test_sim_clock_steps_at_its_rate_in_simulated_time_and_acks_every_tick(bus, 
     assert proc.wait(timeout=20) == 0
 
 
-def test_a_crash_in_step_exits_1_with_the_traceback(bus, tmp_path: Path) -> None:
-    proc = start_probe(bus, tmp_path, "--fail", "step")
+def test_a_crash_in_step_exits_1_with_the_traceback(bus, start_probe) -> None:
+    proc = start_probe("--fail", "step")
     assert proc.wait(timeout=30) == 1
     output = proc.stdout.read()
     assert "RuntimeError: boom" in output and "Traceback" in output
 
 
-def test_a_user_error_in_setup_exits_2_with_one_line(bus, tmp_path: Path) -> None:
-    proc = start_probe(bus, tmp_path, "--fail", "setup")
+def test_a_user_error_in_setup_exits_2_with_one_line(bus, start_probe) -> None:
+    proc = start_probe("--fail", "setup")
     assert proc.wait(timeout=30) == 2
     output = proc.stdout.read()
     assert "probe: error: the probe cannot start: bad robot file" in output and "Traceback" not in output
 
 
-def test_writes_are_limited_to_the_launch_files_list(bus, tmp_path: Path) -> None:
-    proc = start_probe(bus, tmp_path, env={"BALLU_WRITES": "other"})
+def test_writes_are_limited_to_the_launch_files_list(bus, start_probe) -> None:
+    proc = start_probe(env={"BALLU_WRITES": "other"})
     assert proc.wait(timeout=30) == 2
     assert "may not write channel 'out'" in proc.stdout.read()
 
@@ -183,8 +172,8 @@ def test_tick_partner_requires_a_heartbeat_channel(bus) -> None:
         TickPartner(bus, "ghost")
 
 
-def test_event_loop_steps_once_per_new_record(bus, tmp_path: Path) -> None:
-    proc = start_probe(bus, tmp_path, "--on-channel", "other")
+def test_event_loop_steps_once_per_new_record(bus, start_probe) -> None:
+    proc = start_probe("--on-channel", "other")
     wait_for(lambda: (h := heartbeat(bus)) is not None and h["state"] == hb.RUNNING)
     other, out = bus.writer("other"), bus.reader("out", start="oldest")
     steps: list[int] = []

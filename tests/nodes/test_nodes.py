@@ -8,6 +8,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -59,29 +60,14 @@ def sim_bus(request: pytest.FixtureRequest):
     Bus.remove(ns)
 
 
-_started: list[subprocess.Popen] = []
-
-
-@pytest.fixture(autouse=True)
-def _kill_leftovers():
-    """A failing test must not leave its node running (it would hold its bus writer claims)."""
-    yield
-    while _started:
-        proc = _started.pop()
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-
-
-def node(bus, module: str, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen:
-    return _track(subprocess.Popen([sys.executable, "-m", module, "--bus", bus.namespace, *args],
-                            env={**os.environ, **(env or {})}, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True))
-
-
-def _track(proc: subprocess.Popen) -> subprocess.Popen:
-    _started.append(proc)
-    return proc
+@pytest.fixture
+def node(spawn) -> Callable[..., subprocess.Popen]:
+    """``node(bus, module, *args, env=None)``: ``python -m module --bus NS ...``, killed after the test."""
+    def start(bus, module: str, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen:
+        return spawn([sys.executable, "-m", module, "--bus", bus.namespace, *args],
+                     env={**os.environ, **(env or {})}, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                     text=True)
+    return start
 
 
 def wait_for(pred, timeout_s: float = 30.0):
@@ -100,7 +86,7 @@ def stop(proc: subprocess.Popen) -> str:
     return out
 
 
-def test_controller_follows_an_active_operator_and_falls_back(sim_bus) -> None:
+def test_controller_follows_an_active_operator_and_falls_back(sim_bus, node) -> None:
     from ballu_rt.robot import load_robot
 
     knees = KneeCommandMap.from_robot(load_robot("ballu2"))
@@ -142,7 +128,7 @@ def test_controller_follows_an_active_operator_and_falls_back(sim_bus) -> None:
     assert "following the operator" in out and "back to the pattern generator" in out
 
 
-def test_teleop_replays_a_script_on_the_sim_clock(sim_bus, tmp_path: Path) -> None:
+def test_teleop_replays_a_script_on_the_sim_clock(sim_bus, tmp_path: Path, node) -> None:
     script = tmp_path / "ops.txt"
     script.write_text("0.0 0 0\n0.05 1 0\n0.10 0 1\n")
     tel = node(sim_bus, "ballu_rt.nodes.teleop", "--clock", "sim", "--rate-hz", "0", "--script", str(script),
@@ -170,7 +156,7 @@ def test_teleop_replays_a_script_on_the_sim_clock(sim_bus, tmp_path: Path) -> No
     assert not teleop.read().record["active"]  # on exit it hands control back
 
 
-def test_bridge_in_real_time_runs_its_duration_and_publishes_every_channel(sim_bus) -> None:
+def test_bridge_in_real_time_runs_its_duration_and_publishes_every_channel(sim_bus, node) -> None:
     bridge = node(sim_bus, "ballu_rt.nodes.sim_bridge", "--realtime", "--real-time-factor", "4",
                   "--duration-s", "0.5", "--perfect-state", "--name", "sim_bridge")
     out, _ = bridge.communicate(timeout=120)

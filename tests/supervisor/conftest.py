@@ -128,43 +128,19 @@ def runtime_env(tmp_path: Path) -> dict[str, str]:
     return env
 
 
-@pytest.fixture
-def launch(tmp_path: Path, runtime_env: dict[str, str]) -> Iterator[Callable[..., Up]]:
-    """``launch(yaml_text, extra_args=None) -> Up``: write the launch file and start a supervisor on it."""
-    ups: list[Up] = []
-
-    def start(text: str, extra: list[str] | None = None, *, wait: bool = True, namespace: str | None = None,
-              files: dict[str, str] | None = None) -> Up:
-        n = next(_counter)
-        for name, content in (files or {}).items():
-            (tmp_path / name).write_text(content)
-        config = tmp_path / f"launch{n}.yaml"
-        config.write_text(textwrap.dedent(text))
-        ns = namespace or f"t{os.getpid()}x{n}"
-        up = Up(config, ns, runtime_env, tmp_path / f"run{n}", extra)
-        ups.append(up)
-        if wait:
-            up.wait_socket()
-        return up
-
-    yield start
-    for up in ups:
-        with contextlib.suppress(Exception):
-            up.close()
-
-
 REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture
-def launch_file(tmp_path: Path, runtime_env: dict[str, str]) -> Iterator[Callable[..., Up]]:
-    """``launch_file(path, extra_args=None, namespace=None) -> Up`` for a launch file of the repository."""
+def start_up(tmp_path: Path, runtime_env: dict[str, str]) -> Iterator[Callable[..., Up]]:
+    """``start_up(config_path, extra_args=None, namespace=None, wait=True) -> Up``: a supervisor on a launch
+    file, in its own namespace and run directory; every one is closed after the test."""
     ups: list[Up] = []
 
-    def start(config: str | Path, extra: list[str] | None = None, *, namespace: str | None = None,
+    def start(config: Path, extra: list[str] | None = None, *, namespace: str | None = None,
               wait: bool = True) -> Up:
         n = next(_counter)
-        up = Up(REPO / config, namespace or f"t{os.getpid()}x{n}", runtime_env, tmp_path / f"run{n}", extra)
+        up = Up(config, namespace or f"t{os.getpid()}x{n}", runtime_env, tmp_path / f"run{n}", extra)
         ups.append(up)
         if wait:
             up.wait_socket()
@@ -174,4 +150,28 @@ def launch_file(tmp_path: Path, runtime_env: dict[str, str]) -> Iterator[Callabl
     for up in ups:
         with contextlib.suppress(Exception):
             up.close()
+
+
+@pytest.fixture
+def launch(tmp_path: Path, start_up: Callable[..., Up]) -> Callable[..., Up]:
+    """``launch(yaml_text, extra_args=None) -> Up``: write the launch file and start a supervisor on it."""
+    def start(text: str, extra: list[str] | None = None, *, wait: bool = True, namespace: str | None = None,
+              files: dict[str, str] | None = None) -> Up:
+        for name, content in (files or {}).items():
+            (tmp_path / name).write_text(content)
+        config = tmp_path / f"launch{next(_counter)}.yaml"
+        config.write_text(textwrap.dedent(text))
+        return start_up(config, extra, namespace=namespace, wait=wait)
+
+    return start
+
+
+@pytest.fixture
+def launch_file(start_up: Callable[..., Up]) -> Callable[..., Up]:
+    """``launch_file(path, extra_args=None, namespace=None) -> Up`` for a launch file of the repository."""
+    def start(config: str | Path, extra: list[str] | None = None, *, namespace: str | None = None,
+              wait: bool = True) -> Up:
+        return start_up(REPO / config, extra, namespace=namespace, wait=wait)
+
+    return start
 
