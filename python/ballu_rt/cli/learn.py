@@ -98,10 +98,17 @@ def _select(args: argparse.Namespace) -> int:
 
 
 def _inspect(args: argparse.Namespace) -> int:
+    import zipfile
+
     import numpy as np
 
-    with np.load(args.file, allow_pickle=False) as npz:
-        kind = "model" if "meta" in npz.files else "dataset"
+    from ballu_rt.errors import BalluError
+
+    try:
+        with np.load(args.file, allow_pickle=False) as npz:
+            kind = "model" if "meta" in npz.files else "dataset"
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
+        raise BalluError(f"{args.file}: not a readable model or dataset file: {err}") from None
     if kind == "dataset":
         from ballu_rt.learn.dataset import Dataset
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from ballu_rt.errors import BalluError
+from ballu_rt.learn.archive import read_archive, write_archive
 from ballu_rt.learn.features import PHASES, StateDefinition, StateDefinitionError
 
 SCHEMA = "ballu-rt/duration-models"
@@ -136,31 +136,14 @@ class ControllerModel:
                                  for ph, d in self.desired_exit.items()},
                 "nominal": self.nominal, "provenance": self.provenance}
         meta["hash"] = _content_hash(arrays, meta)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as fh:
-            np.savez(fh, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
-        tmp.replace(path)
-        return path
+        return write_archive(path, "meta", meta, arrays, compressed=False)
 
     @classmethod
     def load(cls, path: str | Path, expected: dict[str, StateDefinition] | None = None) -> ControllerModel:
         """Read and verify a model file; with ``expected``, the state definitions must match exactly."""
         path = Path(path)
-        if not path.is_file():
-            raise ModelFileError(f"{path}: no such model file")
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                arrays = {k: npz[k] for k in npz.files}
-            meta = json.loads(str(arrays.pop("meta")))
-        except (zipfile.BadZipFile, EOFError, ValueError, OSError, KeyError) as err:
-            raise ModelFileError(
-                f"{path}: not a readable model file (truncated or not an .npz): {err}") from None
-        if meta.get("schema") != SCHEMA:
-            raise ModelFileError(f"{path}: schema is {meta.get('schema')!r}, expected {SCHEMA!r}")
-        if meta.get("schema_version") != SCHEMA_VERSION:
-            raise ModelFileError(f"{path}: schema_version {meta.get('schema_version')} is not supported "
-                                 f"(this ballu-rt reads {SCHEMA_VERSION})")
+        meta, arrays = read_archive(path, "meta", what="model", schema=SCHEMA, schema_version=SCHEMA_VERSION,
+                                    error=ModelFileError)
         recorded = meta.pop("hash", None)
         if recorded != _content_hash(arrays, meta):
             raise ModelFileError(f"{path}: content hash mismatch: the file was modified or damaged")

@@ -18,8 +18,6 @@ backwards. A bad file is refused whole; nothing is dropped silently.
 from __future__ import annotations
 
 import hashlib
-import json
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from ballu_rt.errors import BalluError
+from ballu_rt.learn.archive import read_archive, write_archive
 
 SCHEMA = "ballu-rt/walking-dataset"
 SCHEMA_VERSION = 1
@@ -176,11 +175,7 @@ class Dataset:
                     n_samples=self.n_samples, n_episodes=self.n_episodes,
                     n_phase_changes=self.n_phase_changes,
                     variables=list(self.variables), labels=list(self.labels), content_hash=self.content_hash)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, metadata=np.array(json.dumps(meta, sort_keys=True)), **self._arrays())
-        tmp.replace(path)
+        write_archive(path, "metadata", meta, self._arrays(), compressed=True)
         self.metadata = meta
         return path
 
@@ -188,25 +183,8 @@ class Dataset:
     def load(cls, path: str | Path) -> Dataset:
         path = Path(path)
         where = str(path)
-        if not path.is_file():
-            raise DatasetError(f"{where}: no such dataset file")
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                arrays = {k: npz[k] for k in npz.files}
-        except (zipfile.BadZipFile, EOFError, ValueError, OSError, KeyError) as err:
-            raise DatasetError(f"{where}: not a readable dataset (truncated or not an .npz file): "
-                               f"{err}") from None
-        if "metadata" not in arrays:
-            raise DatasetError(f"{where}: no 'metadata' entry: not a ballu-rt walking dataset")
-        try:
-            meta = json.loads(str(arrays.pop("metadata")))
-        except json.JSONDecodeError as err:
-            raise DatasetError(f"{where}: metadata is not valid JSON: {err}") from None
-        if meta.get("schema") != SCHEMA:
-            raise DatasetError(f"{where}: schema is {meta.get('schema')!r}, expected {SCHEMA!r}")
-        if meta.get("schema_version") != SCHEMA_VERSION:
-            raise DatasetError(f"{where}: schema_version {meta.get('schema_version')} is not supported "
-                               f"(this ballu-rt reads version {SCHEMA_VERSION})")
+        meta, arrays = read_archive(path, "metadata", what="dataset", schema=SCHEMA,
+                                    schema_version=SCHEMA_VERSION, error=DatasetError)
         for key in _CORE:
             if key not in arrays:
                 raise DatasetError(f"{where}: missing array '{key}'")
