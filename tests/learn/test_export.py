@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ballu_rt.learn.export import desired_exit_reference, duration_range_s, step_speed_mps
+from ballu_rt.learn.export import desired_exit_reference, duration_range_s
 from ballu_rt.learn.features import Feature, StateDefinition
 from ballu_rt.learn.segmentation import segment
 
@@ -18,7 +18,7 @@ def test_reference_is_a_line_of_the_step_speed_clipped_to_the_exits_seen():
     ref = desired_exit_reference(table, {"DS": DS_STATE})["DS"]
     assert set(ref) == {"v_cx", "p_cz"}
     _, _, rows = table.matrix([], "DS")
-    speed = step_speed_mps(table, rows)
+    speed = table.step_speed_mps(rows, at_exit=True)
     for var, (a, b, lo, hi) in ref.items():
         exits = table.values(Feature(var, "out"), rows)
         assert exits.min() <= lo < hi <= exits.max()

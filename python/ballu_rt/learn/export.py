@@ -43,11 +43,6 @@ def duration_model(model, norm: Normaliser, definition: StateDefinition, y_train
                          duration_range_s=(float(np.min(y_train)), float(np.max(y_train))), info=info)
 
 
-def step_speed_mps(table: PhaseTable, rows: np.ndarray) -> np.ndarray:
-    """Mean forward speed over one step: from the entry of the phase before ``rows`` to their exits."""
-    return table.step_speed_mps(rows, at_exit=True)
-
-
 def _calm(table: PhaseTable, rows: np.ndarray, label: str) -> np.ndarray:
     """The unperturbed phases among ``rows`` (all of them if too few are labelled calm)."""
     if label in table.labels:
@@ -64,7 +59,7 @@ def desired_exit_reference(table: PhaseTable, definitions: dict[str, StateDefini
     for phase, definition in definitions.items():
         _, _, rows = table.matrix([], phase)
         rows = _calm(table, rows, unperturbed_label)
-        speed = step_speed_mps(table, rows)
+        speed = table.step_speed_mps(rows, at_exit=True)
         a = np.column_stack([np.ones_like(speed), speed])
         ref: dict[str, tuple[float, ...]] = {}
         for variable in dict.fromkeys([SPEED, *(f.variable for f in definition.features if f.is_desired)]):

@@ -86,13 +86,10 @@ swing leg (S) is the actuated leg in SS and, in DS, the leg that swings next (le
 the support leg (T). Both the data and the controller know the roles from the commands alone."""
 
 STEP_SPEED = "v_step"
-DERIVED: dict[str, str] = {
-    STEP_SPEED: "mean forward speed of the pelvis over the step (DS + SS) ending at the boundary",
-}
-"""Candidates computed from a phase's boundaries instead of read from one sample (module docstring)."""
 DERIVED_EVENTS = ("in", "out")
 DERIVED_FROM: dict[str, tuple[str, ...]] = {STEP_SPEED: ("p_cx",)}
-"""The sampled variables a derived one is computed from (what a state source must provide)."""
+"""Candidates computed from a phase's boundaries instead of read from one sample (module docstring), with
+the sampled variables each is computed from (what a state source must provide)."""
 
 DESIRABLE: frozenset[str] = frozenset({"p_cz", "v_cx", "v_cz", "p_bx", "v_bx", "alpha_p", "beta_p", "gamma_p",
                                         "s", "p_FFx", "p_FFz", "p_HFx", "p_HFz", "q_n", "w_n",
@@ -122,7 +119,7 @@ class Feature:
                     f"feature '{self.name}': a duration is only known for phase -1 or -2")
         elif self.event not in EVENTS:
             raise StateDefinitionError(f"feature '{self.name}': event must be one of {', '.join(EVENTS)}")
-        elif self.variable in DERIVED and self.event not in DERIVED_EVENTS:
+        elif self.variable in DERIVED_FROM and self.event not in DERIVED_EVENTS:
             raise StateDefinitionError(
                 f"feature '{self.name}': {self.variable} is known at {' and '.join(DERIVED_EVENTS)} only")
 
