@@ -3,6 +3,7 @@
 #include <string>
 #include <vector>
 
+#include "ballu/bus/clock.hpp"
 #include "ballu/hw/emulated_i2c.hpp"
 #include "check.hpp"
 
@@ -115,3 +116,80 @@ TEST(detach_and_reattach) {
   CHECK(read_regs(bus, 0x29, 0, {&b, 1}, {.attempts = 1}).status == I2cStatus::kNack);
 }
 
+
+TEST(injected_nack_and_timeout_count_down_then_clear) {
+  EmulatedI2c bus;
+  Recorder& dev = bus.attach_as(0x10, std::make_unique<Recorder>());
+  dev.regs[0] = 0x5A;
+  bus.set_faults(0x10, {.nack_next = 2, .timeout_next = 1});
+  uint8_t b = 0;
+  CHECK(read_regs(bus, 0x10, 0, {&b, 1}, {.attempts = 1}).status == I2cStatus::kNack);
+  CHECK(read_regs(bus, 0x10, 0, {&b, 1}, {.attempts = 1}).status == I2cStatus::kNack);
+  CHECK(read_regs(bus, 0x10, 0, {&b, 1}, {.attempts = 1}).status == I2cStatus::kTimeout);
+  CHECK(dev.events.empty());  // the device saw none of the failed transactions
+  CHECK(read_regs(bus, 0x10, 0, {&b, 1}, {.attempts = 1}).status == I2cStatus::kOk);
+  CHECK_EQ(b, 0x5A);
+  // The retry helper rides through a short burst of faults.
+  bus.set_faults(0x10, {.nack_next = 2});
+  const TransferResult r = read_regs(bus, 0x10, 0, {&b, 1}, {.attempts = 3, .backoff = std::chrono::microseconds(1)});
+  CHECK(r.status == I2cStatus::kOk);
+  CHECK_EQ(r.attempts, 3u);
+}
+
+TEST(a_device_that_disappears_and_comes_back) {
+  EmulatedI2c bus;
+  Recorder& dev = bus.attach_as(0x10, std::make_unique<Recorder>());
+  dev.regs[1] = 7;
+  uint8_t b = 0;
+  bus.set_faults(0x10, {.absent = true});
+  for (int i = 0; i < 5; ++i) CHECK(read_regs(bus, 0x10, 1, {&b, 1}, {.attempts = 1}).status == I2cStatus::kNack);
+  bus.clear_faults(0x10);
+  CHECK(read_regs(bus, 0x10, 1, {&b, 1}, {.attempts = 1}).status == I2cStatus::kOk);
+  CHECK_EQ(b, 7);  // the same chip, its registers kept
+}
+
+TEST(stuck_byte_and_bit_flips_corrupt_reads_only) {
+  EmulatedI2c bus;
+  Recorder& dev = bus.attach_as(0x10, std::make_unique<Recorder>());
+  for (int i = 0; i < 16; ++i) dev.regs[i] = static_cast<uint8_t>(i);
+  bus.set_faults(0x10, {.stuck_byte = 0xFF});
+  uint8_t out[4] = {};
+  CHECK(read_regs(bus, 0x10, 0, out).status == I2cStatus::kOk);  // the bus cannot tell
+  for (uint8_t v : out) CHECK_EQ(v, 0xFF);
+  const uint8_t w[] = {0x42};
+  CHECK(write_reg(bus, 0x10, 3, w).status == I2cStatus::kOk);
+  CHECK_EQ(dev.regs[3], 0x42);  // writes reach the chip intact
+  // Bit flips at a rate of 0.25: about a quarter of the bits of many reads flip, reproducibly for a seed.
+  auto flipped_bits = [&](uint64_t seed) {
+    bus.set_faults(0x10, {.bit_flip_rate = 0.25, .seed = seed});
+    int flips = 0;
+    for (int n = 0; n < 200; ++n) {
+      uint8_t o[4] = {};
+      CHECK(read_regs(bus, 0x10, 8, o).status == I2cStatus::kOk);
+      for (int i = 0; i < 4; ++i) flips += __builtin_popcount(static_cast<unsigned>(o[i] ^ (8 + i)));
+    }
+    return flips;
+  };
+  const int a = flipped_bits(3);
+  CHECK(a > 0.20 * 6400 && a < 0.30 * 6400);
+  CHECK_EQ(flipped_bits(3), a);
+  bus.clear_faults(0x10);
+  CHECK(read_regs(bus, 0x10, 8, out).status == I2cStatus::kOk);
+  CHECK_EQ(out[0], 8);
+}
+
+TEST(transfer_time_at_100_and_400_khz) {
+  EmulatedI2c bus;
+  bus.attach(0x6A, std::make_unique<Recorder>());
+  // A 14-byte burst read: address+register, repeated start address, 14 data bytes = 17 bytes on the wire.
+  bus.set_timing({.clock_hz = 400'000, .sleep = false});
+  CHECK_EQ(bus.wire_ns(17), (9 * 17 + 2) * 2500);  // 387.5 µs at 400 kHz
+  uint8_t out[14] = {};
+  CHECK(read_regs(bus, 0x6A, 0, out).status == I2cStatus::kOk);
+  CHECK_EQ(bus.bus_busy_ns(), static_cast<uint64_t>(bus.wire_ns(17)));
+  bus.set_timing({.clock_hz = 100'000, .sleep = true});
+  CHECK_EQ(bus.wire_ns(17), (9 * 17 + 2) * 10000);  // 1.55 ms at 100 kHz
+  const int64_t t0 = ballu::bus::monotonic_ns();
+  CHECK(read_regs(bus, 0x6A, 0, out).status == I2cStatus::kOk);
+  CHECK(ballu::bus::monotonic_ns() - t0 >= bus.wire_ns(17));  // the transfer really took that long
+}

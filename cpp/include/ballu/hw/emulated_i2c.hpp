@@ -36,6 +36,25 @@ class I2cDevice {
   virtual void stop() noexcept {}
 };
 
+// Faults injected at one address, applied by the bus (the device model never sees them): what a robot's
+// I²C bus does on a bad day. Counters count down per transaction.
+struct I2cFaults {
+  unsigned nack_next = 0;       // the next N transactions NACK the address
+  unsigned timeout_next = 0;    // the next N transactions time out (the clock is held: kTimeout)
+  bool absent = false;          // the device is gone (unplugged, brown-out) until cleared: NACK
+  int stuck_byte = -1;          // 0..255: every byte read is this value (SDA stuck); -1: off
+  double bit_flip_rate = 0.0;   // each bit of each byte read flips with this probability
+  uint64_t seed = 1;            // of the bit flips
+};
+
+// Transfer time: at `clock_hz` (100 kHz standard, 400 kHz fast mode) a transaction of n bytes on the wire
+// (address bytes included) takes about (9 n + 2) / clock_hz s. `sleep`: the transfer really takes that long
+// (poll budgets as on the robot); else the time is only counted (`bus_busy_ns`).
+struct I2cTiming {
+  uint32_t clock_hz = 0;  // 0: instant
+  bool sleep = true;
+};
+
 class EmulatedI2c : public I2cBus {
  public:
   using Clock = std::function<int64_t()>;
@@ -60,14 +79,32 @@ class EmulatedI2c : public I2cBus {
   I2cStatus transfer(uint8_t addr, std::span<const I2cMsg> msgs) noexcept override;
   const char* name() const noexcept override { return "emulated"; }
 
+  void set_faults(uint8_t addr, const I2cFaults& faults);
+  void clear_faults(uint8_t addr) { set_faults(addr, {}); }
+  I2cFaults faults(uint8_t addr) const;
+  void set_timing(const I2cTiming& timing);
+
   int64_t now_ns() const { return clock_(); }
   uint64_t transactions() const noexcept { return transactions_.load(std::memory_order_relaxed); }
+  uint64_t bus_busy_ns() const noexcept { return busy_ns_.load(std::memory_order_relaxed); }
+  // The wire time of a transaction of `bytes` bytes (address bytes included) at the configured clock.
+  int64_t wire_ns(size_t bytes) const;
 
  private:
+  struct FaultState {
+    I2cFaults faults;
+    uint64_t rng = 1;
+  };
+  uint8_t corrupt(FaultState& f, uint8_t byte) noexcept;
+  int64_t wire_ns_locked(size_t bytes) const noexcept;
+
   Clock clock_;
   mutable std::mutex mutex_;
   std::map<uint8_t, std::unique_ptr<I2cDevice>> devices_;
+  std::map<uint8_t, FaultState> faults_;
+  I2cTiming timing_;
   std::atomic<uint64_t> transactions_{0};
+  std::atomic<uint64_t> busy_ns_{0};
 };
 
 }  // namespace ballu::hw
