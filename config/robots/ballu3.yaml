@@ -156,3 +156,33 @@ sensors:                             # BALLU3's on-board kit (§2.2.8, §2.3.4):
   tof_noise_fraction: 0.03           # datasheet: ranging accuracy ±3 % of the distance indoors (taken as 1σ;
                                      # not re-checked here)
   tof_resolution_m: 0.001            # datasheet: the range result register counts whole millimetres (notes)
+
+hardware:                            # how the Pi reaches the chips and servos (the poller, servo driver, `ballu-rt hw`)
+  i2c_bus: 1                         # /dev/i2c-1: the Pi's header I²C (GPIO2/3), `dtparam=i2c_arm=on`
+  i2c_clock_hz: 400000               # fast mode (`dtparam=i2c_arm_baudrate=400000`); every chip here supports it
+  imu_address: 0x6A                  # datasheet: ISM330DHCX SA0 low (Adafruit breakout default is 0x6A)
+  tof_left_address: 0x29             # datasheet: the VL53L0X's power-up address
+  tof_right_address: 0x30            # estimated: the second VL53L0X is moved at start-up (XSHUT + register 0x8A)
+  tof_timing_budget_ms: 33.0         # ST API default timing budget ≈ 33 ms (notes: 20 ms high speed)
+  encoder_left_hip_address: 0x10     # estimated: AM4096 addresses are programmed into EEPROM word 0 once, on the
+  encoder_right_hip_address: 0x11    # bench (the chips ship at 0x00); these four are a convention of ballu-rt
+  encoder_left_knee_address: 0x12     # estimated: as above
+  encoder_right_knee_address: 0x13    # estimated: as above
+  encoder_rate_hz: 200.0             # estimated: twice the 100 Hz control rate (issue: "the control rate or faster")
+  encoder_zero_deg: [0.0, 0.0, 0.0, 0.0]  # per-joint zero of the encoders (left hip, right hip, left knee, right
+                                          # knee): measured against a straight-leg jig; 0 until calibrated
+  servo_output: sysfs                # sysfs: the Pi's two hardware PWM channels (`dtoverlay=pwm-2chan`); pca9685
+  pwm_chip: 0                        # /sys/class/pwm/pwmchip0 (the Pi's PWM block)
+  pwm_left_channel: 0                # GPIO12 (pwm-2chan: channel 0 on GPIO12/18)
+  pwm_right_channel: 1               # GPIO13 (channel 1 on GPIO13/19)
+  pca9685_address: 0x40              # datasheet: PCA9685 default address (A0–A5 low); used with servo_output: pca9685
+  pca9685_left_channel: 0            # estimated: wiring convention (outputs 0 and 1)
+  pca9685_right_channel: 1           # estimated: wiring convention
+  servo_period_us: 20000.0           # hobby servos: 50 Hz frames (notes)
+  servo_calibration_deg: [0.0, 180.0]   # servo angles (servos.range_deg's θ_m) of the two calibration points
+  servo_left_pulse_us: [500.0, 2500.0]  # estimated: the typical 500–2500 µs hobby-servo span over 180°;
+  servo_right_pulse_us: [2500.0, 500.0] # measure per servo. The right servo is mounted mirrored: reversed
+  servo_pulse_limits_us: [500.0, 2500.0]  # never outside this (notes: hobby servos ≈ 500–2500 µs)
+  servo_safe_state: relaxed          # on a stale command: relaxed (knees straight, springs hold the robot up),
+                                     # hold (keep the last pulse) or limp (PWM off)
+  servo_watchdog_timeout_ms: 100.0   # issue: a command older than this puts the knees in the safe state

@@ -494,11 +494,123 @@ class Sensors:
                 yield key, f"must be a direction (not the zero vector), got {list(getattr(self, key))}"
 
 
+@dataclass(frozen=True)
+class Hardware:
+    """How the on-board computer reaches the chips and the servos (the sensor poller, the servo driver and
+    ``ballu-rt hw``; ``ballu_rt.hw``). I²C addresses are 7-bit; pulse widths are the servo's high time per
+    period. Encoder order: left hip, right hip, left knee, right knee (the ``joint_enc`` channel's)."""
+
+    i2c_bus: int
+    i2c_clock_hz: int
+    imu_address: int
+    tof_left_address: int
+    tof_right_address: int
+    tof_timing_budget_ms: float
+    encoder_left_hip_address: int
+    encoder_right_hip_address: int
+    encoder_left_knee_address: int
+    encoder_right_knee_address: int
+    encoder_rate_hz: float
+    encoder_zero_deg: tuple[float, float, float, float]
+    servo_output: str
+    pwm_chip: int
+    pwm_left_channel: int
+    pwm_right_channel: int
+    pca9685_address: int
+    pca9685_left_channel: int
+    pca9685_right_channel: int
+    servo_period_us: float
+    servo_calibration_deg: tuple[float, float]
+    servo_left_pulse_us: tuple[float, float]
+    servo_right_pulse_us: tuple[float, float]
+    servo_pulse_limits_us: tuple[float, float]
+    servo_safe_state: str
+    servo_watchdog_timeout_ms: float
+
+    SERVO_OUTPUTS: ClassVar[tuple[str, ...]] = ("sysfs", "pca9685")
+    SAFE_STATES: ClassVar[tuple[str, ...]] = ("relaxed", "hold", "limp")
+    I2C_CLOCKS_HZ: ClassVar[tuple[int, ...]] = (100_000, 400_000)  # standard and fast mode
+    ENCODER_ADDRESS_KEYS: ClassVar[tuple[str, ...]] = ("encoder_left_hip_address", "encoder_right_hip_address",
+                                                       "encoder_left_knee_address", "encoder_right_knee_address")
+
+    @property
+    def encoder_addresses(self) -> tuple[int, int, int, int]:
+        a = tuple(getattr(self, k) for k in self.ENCODER_ADDRESS_KEYS)
+        return a[0], a[1], a[2], a[3]
+
+    @property
+    def tof_addresses(self) -> tuple[int, int]:
+        return self.tof_left_address, self.tof_right_address
+
+    @property
+    def servo_calibration_rad(self) -> tuple[float, float]:
+        return deg_to_rad(self.servo_calibration_deg[0]), deg_to_rad(self.servo_calibration_deg[1])
+
+    @property
+    def encoder_zero_rad(self) -> tuple[float, ...]:
+        return tuple(deg_to_rad(v) for v in self.encoder_zero_deg)
+
+    def check(self) -> Iterator[Problem]:
+        if self.i2c_bus < 0:
+            yield "i2c_bus", f"must be >= 0 (/dev/i2c-N), got {self.i2c_bus}"
+        if self.i2c_clock_hz not in self.I2C_CLOCKS_HZ:
+            yield "i2c_clock_hz", f"must be one of {list(self.I2C_CLOCKS_HZ)}, got {self.i2c_clock_hz}"
+        i2c_keys = ("imu_address", "tof_left_address", "tof_right_address", *self.ENCODER_ADDRESS_KEYS)
+        seen: dict[int, str] = {}
+        for key in i2c_keys:
+            addr = getattr(self, key)
+            if not 0x08 <= addr <= 0x77:
+                yield key, f"must be a 7-bit device address 0x08..0x77, got {addr:#x}"
+            elif addr in seen:
+                yield key, f"{addr:#x} is already {seen[addr]}'s address (one bus: every chip its own)"
+            seen[addr] = key
+        if not 0x08 <= self.pca9685_address <= 0x77:
+            yield "pca9685_address", f"must be a 7-bit device address 0x08..0x77, got {self.pca9685_address:#x}"
+        elif self.servo_output == "pca9685" and self.pca9685_address in seen:
+            yield "pca9685_address", (f"{self.pca9685_address:#x} is already "
+                                      f"{seen[self.pca9685_address]}'s address")
+        yield from _positive(self, "tof_timing_budget_ms", "encoder_rate_hz", "servo_period_us",
+                             "servo_watchdog_timeout_ms")
+        if self.tof_timing_budget_ms < 20.0:
+            yield "tof_timing_budget_ms", f"must be >= 20 (the VL53L0X's high-speed budget), got " \
+                                          f"{self.tof_timing_budget_ms}"
+        if self.servo_output not in self.SERVO_OUTPUTS:
+            yield "servo_output", f"must be one of {list(self.SERVO_OUTPUTS)}, got {self.servo_output!r}"
+        if self.servo_safe_state not in self.SAFE_STATES:
+            yield "servo_safe_state", f"must be one of {list(self.SAFE_STATES)}, got {self.servo_safe_state!r}"
+        for key in ("pwm_chip", "pwm_left_channel", "pwm_right_channel"):
+            if getattr(self, key) < 0:
+                yield key, f"must be >= 0, got {getattr(self, key)}"
+        if self.pwm_left_channel == self.pwm_right_channel:
+            yield "pwm_right_channel", "must differ from pwm_left_channel (one channel per servo)"
+        for key in ("pca9685_left_channel", "pca9685_right_channel"):
+            if not 0 <= getattr(self, key) <= 15:
+                yield key, f"must be a PCA9685 channel 0..15, got {getattr(self, key)}"
+        if self.pca9685_left_channel == self.pca9685_right_channel:
+            yield "pca9685_right_channel", "must differ from pca9685_left_channel (one channel per servo)"
+        if self.servo_calibration_deg[0] == self.servo_calibration_deg[1]:
+            yield "servo_calibration_deg", "needs two different servo angles"
+        low, high = self.servo_pulse_limits_us
+        if not 0.0 < low < high < self.servo_period_us:
+            yield "servo_pulse_limits_us", (f"must satisfy 0 < low < high < servo_period_us "
+                                            f"({self.servo_period_us}), got {list(self.servo_pulse_limits_us)}")
+        for key in ("servo_left_pulse_us", "servo_right_pulse_us"):
+            a, b = getattr(self, key)
+            if a == b:
+                yield key, "needs two different pulse widths (one per calibration angle)"
+            elif not (low <= a <= high and low <= b <= high):
+                yield key, f"must lie within servo_pulse_limits_us {list(self.servo_pulse_limits_us)}, " \
+                           f"got {[a, b]}"
+        if self.servo_watchdog_timeout_ms < 5.0:
+            yield "servo_watchdog_timeout_ms", f"must be >= 5 (the servo driver ticks every 2 ms), got " \
+                                               f"{self.servo_watchdog_timeout_ms}"
+
+
 SECTIONS: dict[str, type] = {
     "environment": Environment, "pelvis": Pelvis, "balloons": Balloons, "neck": Neck, "hips": Hips,
     "femurs": Femurs, "knees": Knees, "tibias": Tibias, "feet": Feet, "tendons": Tendons, "servos": Servos,
     "drag": Drag, "contact": Contact, "calibration": Calibration, "simulation": Simulation,
-    "spring_design": SpringDesign, "sensors": Sensors,
+    "spring_design": SpringDesign, "sensors": Sensors, "hardware": Hardware,
 }
 TOP_LEVEL_SCALARS = ("name", "description")
 
@@ -527,6 +639,7 @@ class Robot:
     simulation: Simulation
     spring_design: SpringDesign
     sensors: Sensors
+    hardware: Hardware
     overrides: tuple[tuple[str, str], ...] = ()
     """The overrides applied to the file's values, in order, as (key, value as given)."""
 
