@@ -121,6 +121,34 @@ channels:
       angle_rad: "float64[4]"          # left hip, right hip, left knee, right knee
       valid: "bool[4]"                 # SRCH bit clear and magnet in range
 
+  # The sensor poller's view of its chips, a few times a second (ballu_rt.nodes.sensor_poller); index order:
+  # imu, tof_left, tof_right, enc_left_hip, enc_right_hip, enc_left_knee, enc_right_knee.
+  sensor_health:
+    kind: latest
+    fields:
+      t_ns: int64
+      state: "uint8[7]"                # 0 ok, 1 degraded (retries, a missed sample), 2 failed (re-probed)
+      samples: "uint64[7]"             # published since the start
+      errors: "uint64[7]"              # transfers failed after their retries
+      last_good_ns: "int64[7]"         # time of the last good sample (0: never)
+      period_p50_ns: "int64[7]"        # between published samples (the last 4096)
+      period_p99_ns: "int64[7]"
+
+  # Hardware in the loop: what the simulated robot's sensors sense, as physical quantities (ballu_rt.sim.sensors),
+  # from the simulator bridge to the sensor poller's emulated chips (config/hil.yaml).
+  hil_sensors:
+    kind: latest
+    fields:
+      sim_time_ns: int64
+      specific_force_m_per_s2: "float64[3]"  # IMU frame (+g up at rest)
+      angular_rate_rad_per_s: "float64[3]"   # IMU frame
+      temp_c: float64
+      tof_range_m: "float64[2]"        # left, right, along each beam
+      tof_status: "uint8[2]"           # VL53L0X device status, 11 = valid
+      joint_angle_rad: "float64[4]"    # left hip, right hip, left knee, right knee (what each encoder senses)
+      magnet_too_far: "bool[4]"
+      magnet_too_close: "bool[4]"
+
   # The robot's state, from whichever state source the launch file runs (the simulator bridge as a perfect
   # estimator, the on-board estimator, the camera tracker) to the controllers.
   state:

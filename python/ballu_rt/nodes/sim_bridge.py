@@ -11,8 +11,15 @@ replay (``sim_qpos``; ``sim_info`` once at the start says which model), and last
 sees the clock tick therefore finds every record of that tick already on the bus. Records' ``t_ns`` fields
 carry simulated time (the clock's time base); the bus's publish stamps stay monotonic.
 
-Ports (``ballu_rt.node.ports``): reads ``knee_cmd``; writes ``clock`` and, each when connected, ``imu``,
-``joint_enc``, ``tof``, ``sim_truth``, ``state``, ``sim_forces``, ``sim_qpos``, ``sim_info``.
+Ports (``ballu_rt.node.ports``): reads ``knee_cmd`` or ``servo_cmd``; writes ``clock`` and, each when
+connected, ``imu``, ``joint_enc``, ``tof``, ``hil_sensors``, ``sim_truth``, ``state``, ``sim_forces``,
+``sim_qpos``, ``sim_info``.
+
+Hardware in the loop (config/hil.yaml): the bridge writes what the sensors sense as physical quantities on
+``hil_sensors`` (the same ``ballu_rt.sim.sensors`` values, every control period), which the sensor poller's
+emulated chips turn into register bytes for the real drivers; and with the ``servo_cmd`` role connected it
+``--servo-input servo_cmd`` drives the simulated servos from the pulse widths the servo driver sends (through
+the robot file's servo calibration: ``ballu_rt.hw.pulse_to_binary``) instead of from ``knee_cmd``.
 
 Two modes:
 - ``--lockstep`` (default): as fast as possible, deterministically. After publishing tick ``t`` the
@@ -61,11 +68,13 @@ class SimBridgeNode(Node):
     default_name = "sim_bridge"
     default_clock = "wall"
     ports = Ports(
-        reads=(Port("knee_cmd", doc="the knee targets applied to the simulated servos"),),
+        reads=(Port("knee_cmd", False, "the knee targets applied to the simulated servos"),
+               Port("servo_cmd", False, "HIL: the servo driver's pulses, applied instead of knee_cmd")),
         writes=(Port("clock", doc="simulated time: every other node steps on it"),
                 Port("imu", False, "simulated ISM330DHCX samples"),
                 Port("joint_enc", False, "simulated AM4096 encoder samples"),
                 Port("tof", False, "simulated VL53L0X ranges"),
+                Port("hil_sensors", False, "HIL: the sensed physical quantities, for emulated chips"),
                 Port("sim_truth", False, "the ground truth (robot_state)"),
                 Port("state", False, "the ground truth again, as a perfect estimator"),
                 Port("sim_forces", False, "foot normal forces and drag"),
@@ -101,6 +110,9 @@ class SimBridgeNode(Node):
                      default_text="default: $BALLU_DURATION_S, else run until stopped")
         parser.add_argument("--tof-every", type=positive_int, default=3, metavar="N",
                             help="publish ToF ranges every N control periods (default 3: 33 Hz)")
+        parser.add_argument("--servo-input", choices=("knee_cmd", "servo_cmd"), default="knee_cmd",
+                            help="what moves the simulated servos: the controller's knee targets (default), "
+                                 "or (HIL) the pulses the servo driver sends")
         parser.add_argument("--ideal-sensors", action="store_true",
                             help="exact sensor values: no noise, bias, offsets, quantisation or saturation "
                                  "(ballu_rt.sim.sensors)")
@@ -131,7 +143,13 @@ class SimBridgeNode(Node):
             except argparse.ArgumentTypeError as err:
                 raise BalluError(f"$BALLU_DURATION_S: {err}") from None
         self.end_ns = round(duration * 1e9) if duration is not None else None
-        self.cmd_reader = self.reader("knee_cmd")
+        self.servo_reader = self.reader("servo_cmd") if a.servo_input == "servo_cmd" else None
+        self.cmd_reader = self.reader("knee_cmd") if a.servo_input == "knee_cmd" else None
+        if self.servo_reader is not None:
+            from ballu_rt import hw
+
+            self._calibrations = hw.servo_calibrations(robot)
+            self._robot = robot
         self.cmd = (0, 0)
         self.out = {role: self.writer(role) for role in self.wiring.writes}
         self.rec = {role: w.new_record() for role, w in self.out.items()}
@@ -185,6 +203,12 @@ class SimBridgeNode(Node):
             for sensor in (0, 1):
                 self._write("tof", t_ns=t_ns, sensor=sensor, range_status=tof.status[sensor],
                             range_m=tof.range_m[sensor])
+        if "hil_sensors" in self.out:
+            imu, enc, tof = self.sensors.imu(d), self.sensors.encoders(d), self.sensors.tof(d)
+            self._write("hil_sensors", sim_time_ns=t_ns, specific_force_m_per_s2=imu.accel_m_per_s2,
+                        angular_rate_rad_per_s=imu.gyro_rad_per_s, temp_c=imu.temp_c, tof_range_m=tof.range_m,
+                        tof_status=tof.status, joint_angle_rad=enc.angle_rad, magnet_too_far=enc.magnet_too_far,
+                        magnet_too_close=enc.magnet_too_close)
         truth = None
         for role in ("sim_truth", "state"):
             if role in self.out:
@@ -215,6 +239,15 @@ class SimBridgeNode(Node):
         self.out[role].write(r)
 
     def read_command(self) -> tuple[int, int]:
+        if self.servo_reader is not None:
+            from ballu_rt import hw
+
+            servo = self.servo_reader.read()
+            if servo is not None:
+                r = servo.record
+                self.cmd = hw.pulse_to_binary(self._robot, r["pulse_us"], bool(r["enabled"]), self._calibrations)
+            return self.cmd
+        assert self.cmd_reader is not None
         sample = self.cmd_reader.read()
         if sample is not None and bool(sample.record["enable"]):
             self.cmd = self.knees.to_binary(sample.record["knee_target_rad"])
