@@ -2,10 +2,13 @@
 #
 #   ballu-rt up /etc/ballu-rt/onboard.yaml       # what the systemd unit runs
 #
-# Today it runs the controller on wall time at 100 Hz (real time priority where permitted). The sensor
-# poller, the servo driver (C++, bus channels imu/tof/joint_enc and servo_cmd), the estimator (state) and the
-# sync daemon that mirrors the bus to the workstation are separate issues: until they land, the channels they
-# will write are declared external (a hand-started driver or a test tool may write them).
+# The sensor poller reads the IMU, the two ToF sensors and the four encoders on /dev/i2c-<hardware.i2c_bus>
+# (C++ drivers; rates from the robot file), the servo driver drives the two knee servos on the Pi's hardware
+# PWM (/sys/class/pwm, `dtoverlay=pwm-2chan`) with its watchdog, and the controller runs at 100 Hz; all three
+# with real-time priority where permitted (the unit sets LimitRTPRIO=90). The state source is still missing:
+# the on-board estimator (issue 14) will write `state` from imu, tof and joint_enc; until then `state` is
+# declared external (a hand-started estimator or the sync daemon's mirror may write it), and the pattern
+# generator, which needs no state, walks.
 namespace: robot
 channels: channels.yaml
 clock: wall
@@ -13,8 +16,21 @@ run_dir: out/robot
 defaults:
   restart: {policy: always, backoff_s: 0.2, backoff_max_s: 5.0, max_restarts: 10, window_s: 60}
   stop_timeout_s: 3.0
-external_writers: [imu, tof, joint_enc, servo_cmd, state, teleop]
+external_writers: [state, teleop]
 processes:
+  sensor_poller:
+    module: ballu_rt.nodes.sensor_poller
+    args: [--robot, ballu3]
+    writes: [imu, tof, joint_enc, sensor_health]
+    rt_priority: 60
+    watchdog_s: 1.0
+  servo_driver:
+    module: ballu_rt.nodes.servo_driver
+    args: [--robot, ballu3]       # hardware.servo_output: sysfs (or pca9685)
+    reads: [knee_cmd]
+    writes: [servo_cmd]
+    rt_priority: 70
+    watchdog_s: 1.0
   controller:
     module: ballu_rt.nodes.controller
     rate_hz: 100
@@ -23,3 +39,4 @@ processes:
     writes: [knee_cmd]
     rt_priority: 50               # SCHED_FIFO when permitted (the unit sets LimitRTPRIO=90), else a warning
     watchdog_s: 1.0               # a controller that stops beating is killed and restarted
+    after: [servo_driver]
