@@ -319,6 +319,29 @@ TEST(driver_export_errors_are_reported) {
   CHECK_EQ(zero.open(0).error, EINVAL);
 }
 
+// A channel another kernel user holds (pwm-backlight, ...): export says EBUSY but no pwmM directory exists.
+struct HeldByKernel : SysfsFiles {
+  FakePwmSysfs inner;
+  int write(const std::string& path, std::string_view text) override {
+    if (path == C0 + "/export") return EBUSY;
+    return inner.write(path, text);
+  }
+  int read(const std::string& path, std::string& out) override { return inner.read(path, out); }
+  bool exists(const std::string& path) override { return inner.exists(path); }
+};
+
+TEST(export_ebusy_without_directory_is_an_error) {
+  HeldByKernel f;
+  SysfsPwm pwm(f, R, 0, 0);
+  const PwmStatus st = pwm.open(20'000'000);
+  CHECK_EQ(st.error, EBUSY);
+  CHECK_EQ(st.what, "write " + C0 + "/export");
+  CHECK(!pwm.is_open());
+  FakePwmSysfs fs;  // released from the registry: another tree's pwm0 at the same path can be opened
+  SysfsPwm other(fs, R, 0, 0);
+  CHECK(bool(other.open(20'000'000)));
+}
+
 TEST(two_drivers_for_one_channel) {
   FakePwmSysfs fs;
   SysfsPwm a(fs, R, 0, 0);

@@ -32,6 +32,8 @@
 // The clock is injectable (tests step time and call step() themselves); the thread sleeps to absolute
 // deadlines on CLOCK_MONOTONIC (condition_variable::wait_until on steady_clock) and calls step(clock()).
 // Thread safety: command() and status() may be called from any thread at any time; step() is serialised.
+// command() reads the clock too (to bound a future timestamp), so an injected clock must be thread-safe
+// when the thread runs.
 // No allocation on the tick path except the text of a PWM error when a write fails.
 #pragma once
 
@@ -117,7 +119,6 @@ class ServoDriver {
     bool enable_known = false;
     bool enabled = false;
   };
-  void apply_outputs(const bool enable, const double pulse_us[2], ServoStatus& st);  // under step_mutex_
   uint64_t to_ns(double pulse_us) const noexcept;
   void run();
 
