@@ -39,7 +39,8 @@ add_library(ballu_hw STATIC
   src/drivers/servo.cpp
 )
 target_include_directories(ballu_hw PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(ballu_hw PUBLIC ballu_warnings)
+find_package(Threads REQUIRED)
+target_link_libraries(ballu_hw PUBLIC ballu_warnings Threads::Threads)
 
 # The benchmark binary, called by `ballu-rt bench bus` (built with the Python module, and with the tests).
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/bench_bus.cpp)
