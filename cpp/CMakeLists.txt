@@ -38,6 +38,7 @@ add_library(ballu_hw STATIC
   src/emulated/ism330dhcx.cpp
   src/emulated/vl53l0x.cpp
   src/drivers/ism330dhcx.cpp
+  src/drivers/vl53l0x.cpp
 )
 target_include_directories(ballu_hw PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(ballu_hw PUBLIC ballu_warnings)
@@ -75,7 +76,7 @@ if(BALLU_BUILD_TESTS)
     set_tests_properties(bus.${test} PROPERTIES TIMEOUT 300)
   endforeach()
   # One test program per hardware part (cpp/tests/hw/test_<part>.cpp).
-  foreach(test emulated_bus linux_i2c ism330dhcx_emulator ism330dhcx_driver)
+  foreach(test emulated_bus linux_i2c ism330dhcx_emulator ism330dhcx_driver vl53l0x_emulator)
     add_executable(test_hw_${test} tests/hw/test_${test}.cpp)
     target_link_libraries(test_hw_${test} PRIVATE ballu_hw ballu_bus)
     target_include_directories(test_hw_${test} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
