@@ -76,7 +76,7 @@ if(BALLU_BUILD_TESTS)
     set_tests_properties(bus.${test} PROPERTIES TIMEOUT 300)
   endforeach()
   # One test program per hardware part (cpp/tests/hw/test_<part>.cpp).
-  foreach(test emulated_bus linux_i2c ism330dhcx_emulator ism330dhcx_driver vl53l0x_emulator)
+  foreach(test emulated_bus linux_i2c ism330dhcx_emulator ism330dhcx_driver vl53l0x_emulator vl53l0x_driver)
     add_executable(test_hw_${test} tests/hw/test_${test}.cpp)
     target_link_libraries(test_hw_${test} PRIVATE ballu_hw ballu_bus)
     target_include_directories(test_hw_${test} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
