@@ -1,9 +1,14 @@
 // The ISM330DHCX driver against the emulated chip: config validation, the init sequence, reads in SI units at
 // the ODR, every injected bus fault (retry, degraded, failed, re-probe, recovery), a chip reset behind the
 // driver's back, a wrong chip at the address, and the wire time of a sample at 100/400 kHz.
+#include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <string>
+#include <thread>
+
+#include "ballu/bus/clock.hpp"
 
 #include "ballu/drivers/ism330dhcx.hpp"
 #include "ballu/emulated/ism330dhcx.hpp"
@@ -335,4 +340,37 @@ TEST(wire_time_of_a_sample_at_400_and_100_khz) {
   before = r.bus.bus_busy_ns();
   CHECK(imu.read(r.t, s) == ReadResult::kNew);
   CHECK_EQ(r.bus.bus_busy_ns() - before, static_cast<uint64_t>((9 * 4 + 2) * 10'000 + (9 * 17 + 2) * 10'000));
+}
+
+TEST(physics_fed_from_another_thread_while_the_driver_reads) {
+  hw::EmulatedI2c bus;  // the monotonic clock, as in hardware-in-the-loop
+  bus.attach(0x6A, std::make_unique<emulated::Ism330dhcx>());
+  ImuConfig c = fast_config();
+  c.odr_hz = 1666;
+  drivers::Ism330dhcx imu(bus, c);
+  CHECK(imu.init(ballu::bus::monotonic_ns()));
+  std::atomic<bool> stop{false};
+  std::thread feeder([&] {
+    for (int i = 0; !stop.load(); ++i) {
+      const double a[3] = {0, 0, kG * (1 + (i % 2))};
+      const double g[3] = {0, 0, 0};
+      bus.with_device(0x6A, [&](hw::I2cDevice& d) { static_cast<emulated::Ism330dhcx&>(d).set_physical(a, g, 25); });
+      std::this_thread::sleep_for(std::chrono::microseconds(100));
+    }
+  });
+  int fresh = 0;
+  ImuSample s;
+  const int64_t until = ballu::bus::monotonic_ns() + 100 * kMs;
+  while (ballu::bus::monotonic_ns() < until) {
+    if (imu.read(ballu::bus::monotonic_ns(), s) == ReadResult::kNew) {
+      ++fresh;
+      const double z = s.accel_m_per_s2[2];
+      CHECK(std::fabs(z - kG) < 0.01 || std::fabs(z - 2 * kG) < 0.01);  // one sample, never torn
+    }
+    std::this_thread::sleep_for(std::chrono::microseconds(200));
+  }
+  stop = true;
+  feeder.join();
+  CHECK(fresh > 20);
+  CHECK_EQ(imu.health().errors, 0u);
 }
