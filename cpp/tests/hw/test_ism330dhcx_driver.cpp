@@ -1,6 +1,7 @@
 // The ISM330DHCX driver against the emulated chip: config validation, the init sequence, reads in SI units at
 // the ODR, every injected bus fault (retry, degraded, failed, re-probe, recovery), a chip reset behind the
 // driver's back, a wrong chip at the address, and the wire time of a sample at 100/400 kHz.
+#include <cstdio>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -348,6 +349,10 @@ TEST(physics_fed_from_another_thread_while_the_driver_reads) {
   ImuConfig c = fast_config();
   c.odr_hz = 1666;
   drivers::Ism330dhcx imu(bus, c);
+  {  // the chip senses 1 g before the first sample (else the first samples would be of a 0 g world)
+    const double a[3] = {0, 0, kG}, g[3] = {0, 0, 0};
+    bus.with_device(0x6A, [&](hw::I2cDevice& d) { static_cast<emulated::Ism330dhcx&>(d).set_physical(a, g, 25); });
+  }
   CHECK(imu.init(ballu::bus::monotonic_ns()));
   std::atomic<bool> stop{false};
   std::thread feeder([&] {
@@ -365,7 +370,9 @@ TEST(physics_fed_from_another_thread_while_the_driver_reads) {
     if (imu.read(ballu::bus::monotonic_ns(), s) == ReadResult::kNew) {
       ++fresh;
       const double z = s.accel_m_per_s2[2];
-      CHECK(std::fabs(z - kG) < 0.01 || std::fabs(z - 2 * kG) < 0.01);  // one sample, never torn
+      const bool whole = std::fabs(z - kG) < 0.01 || std::fabs(z - 2 * kG) < 0.01;  // one sample, never torn
+      if (!whole) std::fprintf(stderr, "torn or stale sample: z = %.6f\n", z);
+      CHECK(whole);
     }
     std::this_thread::sleep_for(std::chrono::microseconds(200));
   }
