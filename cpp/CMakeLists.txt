@@ -34,6 +34,7 @@ endif()
 # their register-level models (emulated/), PWM outputs. Sources are listed per part; headers in include/ballu.
 add_library(ballu_hw STATIC
   src/hw/emulated_i2c.cpp
+  src/emulated/am4096.cpp
 )
 target_include_directories(ballu_hw PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(ballu_hw PUBLIC ballu_warnings)
@@ -71,7 +72,7 @@ if(BALLU_BUILD_TESTS)
     set_tests_properties(bus.${test} PROPERTIES TIMEOUT 300)
   endforeach()
   # One test program per hardware part (cpp/tests/hw/test_<part>.cpp).
-  foreach(test emulated_bus)
+  foreach(test emulated_bus am4096_emulator)
     add_executable(test_hw_${test} tests/hw/test_${test}.cpp)
     target_link_libraries(test_hw_${test} PRIVATE ballu_hw ballu_bus)
     target_include_directories(test_hw_${test} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
