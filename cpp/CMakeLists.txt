@@ -37,6 +37,7 @@ add_library(ballu_hw STATIC
   src/emulated/am4096.cpp
   src/drivers/am4096.cpp
   src/emulated/pca9685.cpp
+  src/drivers/pca9685.cpp
 )
 target_include_directories(ballu_hw PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(ballu_hw PUBLIC ballu_warnings)
@@ -74,7 +75,7 @@ if(BALLU_BUILD_TESTS)
     set_tests_properties(bus.${test} PROPERTIES TIMEOUT 300)
   endforeach()
   # One test program per hardware part (cpp/tests/hw/test_<part>.cpp).
-  foreach(test emulated_bus am4096_emulator am4096_driver pca9685_emulator)
+  foreach(test emulated_bus am4096_emulator am4096_driver pca9685_emulator pca9685_driver)
     add_executable(test_hw_${test} tests/hw/test_${test}.cpp)
     target_link_libraries(test_hw_${test} PRIVATE ballu_hw ballu_bus)
     target_include_directories(test_hw_${test} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
