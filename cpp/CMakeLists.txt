@@ -39,13 +39,26 @@ add_library(ballu_hw STATIC
   src/hw/fake_pwm_sysfs.cpp
   src/emulated/ism330dhcx.cpp
   src/emulated/vl53l0x.cpp
+  src/emulated/am4096.cpp
+  src/emulated/pca9685.cpp
   src/drivers/ism330dhcx.cpp
   src/drivers/vl53l0x.cpp
+  src/drivers/am4096.cpp
+  src/drivers/pca9685.cpp
   src/drivers/servo.cpp
 )
 target_include_directories(ballu_hw PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 find_package(Threads REQUIRED)
 target_link_libraries(ballu_hw PUBLIC ballu_warnings Threads::Threads)
+
+# The on-board loops (onboard/): the sensor poller, the servo bridge and the HIL feeder, which connect the
+# drivers to the shared-memory bus on their own threads.
+add_library(ballu_onboard STATIC
+  src/onboard/sensor_poller.cpp
+  src/onboard/servo_bridge.cpp
+  src/onboard/hil_feeder.cpp
+)
+target_link_libraries(ballu_onboard PUBLIC ballu_hw ballu_bus)
 
 # The benchmark binary, called by `ballu-rt bench bus` (built with the Python module, and with the tests).
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/bench_bus.cpp)
@@ -61,8 +74,8 @@ target_link_libraries(ballu_bus_stress PRIVATE ballu_bus)
 if(BALLU_BUILD_PYTHON)
   find_package(Python REQUIRED COMPONENTS Interpreter Development.Module)
   find_package(pybind11 CONFIG REQUIRED)
-  pybind11_add_module(_core bindings/module.cpp bindings/bus_bindings.cpp)
-  target_link_libraries(_core PRIVATE ballu_bus ballu_warnings)
+  pybind11_add_module(_core bindings/module.cpp bindings/bus_bindings.cpp bindings/hw_bindings.cpp)
+  target_link_libraries(_core PRIVATE ballu_onboard ballu_hw ballu_bus ballu_warnings)
   install(TARGETS _core LIBRARY DESTINATION ballu_rt)
   install(TARGETS ballu_bus_stress RUNTIME DESTINATION ballu_rt/bin)
   if(BALLU_HAVE_BENCH)
@@ -81,9 +94,9 @@ if(BALLU_BUILD_TESTS)
   endforeach()
   # One test program per hardware part (cpp/tests/hw/test_<part>.cpp).
   foreach(test emulated_bus linux_i2c ism330dhcx_emulator ism330dhcx_driver vl53l0x_emulator vl53l0x_driver
-               sysfs_pwm servo)
+               am4096_emulator am4096_driver pca9685_emulator pca9685_driver sysfs_pwm servo onboard)
     add_executable(test_hw_${test} tests/hw/test_${test}.cpp)
-    target_link_libraries(test_hw_${test} PRIVATE ballu_hw ballu_bus)
+    target_link_libraries(test_hw_${test} PRIVATE ballu_onboard ballu_hw ballu_bus)
     target_include_directories(test_hw_${test} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
     add_test(NAME hw.${test} COMMAND test_hw_${test})
     set_tests_properties(hw.${test} PROPERTIES TIMEOUT 300)

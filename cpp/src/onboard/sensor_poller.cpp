@@ -96,10 +96,10 @@ SensorPoller::~SensorPoller() { stop(); }
 size_t SensorPoller::init() {
   const int64_t now = bus::monotonic_ns();
   size_t ok = 0;
-  if (imu_) ok += imu_->init(now) ? 1 : 0;
-  for (auto& t : tof_) ok += t->init(now) ? 1 : 0;
+  if (imu_) ok += imu_->init(now) ? 1u : 0u;
+  for (auto& t : tof_) ok += t->init(now) ? 1u : 0u;
   if (enc_w_) {
-    for (auto& e : enc_) ok += e->init(now) ? 1 : 0;
+    for (auto& e : enc_) ok += e->init(now) ? 1u : 0u;
   }
   std::lock_guard lock(health_mutex_);
   size_t k = 0;
