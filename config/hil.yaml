@@ -2,8 +2,8 @@
 # servo driver (calibration, limits, watchdog), a state source and the controller — against MuJoCo's BALLU,
 # with register-level emulated chips in between. In real time, on wall time, as on the robot.
 #
-#   ballu-rt up config/hil.yaml --duration 30          # 30 s of wall time
-#   ballu-rt up config/hil.yaml --duration 30 --set controller.args+=...   (see `ballu-rt up --help`)
+#   ballu-rt up config/hil.yaml --duration 30               # 30 s of wall time, the pattern generator
+#   ballu-rt up config/hil-data-driven.yaml --duration 30   # the same stack with the trained controller
 #
 #   sim_bridge ── hil_sensors ──▶ sensor_poller (emulated ISM330DHCX, 2× VL53L0X, 4× AM4096 on an emulated
 #       ▲                          I²C bus at hardware.i2c_clock_hz) ── imu, tof, joint_enc ──▶ logger

@@ -188,6 +188,9 @@ hardware:                            # as BALLU3's board (BALLU2 fits no sensors
   servo_left_pulse_us: [500.0, 2500.0]  # estimated: the typical 500–2500 µs hobby-servo span over 180°;
   servo_right_pulse_us: [2500.0, 500.0] # measure per servo. The right servo is mounted mirrored: reversed
   servo_pulse_limits_us: [500.0, 2500.0]  # never outside this (notes: hobby servos ≈ 500–2500 µs)
+  servo_max_rate_deg_per_s: 1200.0   # estimated: the driver's slew limit, twice the servo's own speed
+                                     # (servos.speed_rad_per_s ≈ 600°/s): it bounds a jumpy command without
+                                     # slowing the servo
   servo_safe_state: relaxed          # on a stale command: relaxed (knees straight, springs hold the robot up),
                                      # hold (keep the last pulse) or limp (PWM off)
   servo_watchdog_timeout_ms: 100.0   # issue: a command older than this puts the knees in the safe state

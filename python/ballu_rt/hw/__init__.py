@@ -104,7 +104,7 @@ def servo_calibrations(robot: Robot) -> list[Any]:
 
 def servo_config(robot: Robot, *, watchdog_timeout_ms: float | None = None) -> dict[str, Any]:
     """The servo driver's configuration: period, calibration, limits (``servos.range_deg`` and
-    ``servos.speed_rad_per_s``), the safe state and the watchdog."""
+    ``hardware.servo_max_rate_deg_per_s``), the safe state and the watchdog."""
     h, sv = robot.hardware, robot.servos
     a, b = h.servo_calibration_rad
     low, high = h.servo_pulse_limits_us
@@ -113,7 +113,7 @@ def servo_config(robot: Robot, *, watchdog_timeout_ms: float | None = None) -> d
     return {
         "period_us": h.servo_period_us,
         "calibration": [(a, p[0], b, p[1], low, high) for p in (h.servo_left_pulse_us, h.servo_right_pulse_us)],
-        "limits": [(lo, hi, sv.speed_rad_per_s)] * 2,
+        "limits": [(lo, hi, h.servo_max_rate_rad_per_s)] * 2,
         "safe_state": h.servo_safe_state,
         "safe_angle_rad": sv.relaxed_command_rad,
         "watchdog_timeout_ns": round(timeout_ms * 1e6),

@@ -524,6 +524,7 @@ class Hardware:
     servo_left_pulse_us: tuple[float, float]
     servo_right_pulse_us: tuple[float, float]
     servo_pulse_limits_us: tuple[float, float]
+    servo_max_rate_deg_per_s: float
     servo_safe_state: str
     servo_watchdog_timeout_ms: float
 
@@ -545,6 +546,10 @@ class Hardware:
     @property
     def servo_calibration_rad(self) -> tuple[float, float]:
         return deg_to_rad(self.servo_calibration_deg[0]), deg_to_rad(self.servo_calibration_deg[1])
+
+    @property
+    def servo_max_rate_rad_per_s(self) -> float:
+        return deg_to_rad(self.servo_max_rate_deg_per_s)
 
     @property
     def encoder_zero_rad(self) -> tuple[float, ...]:
@@ -570,7 +575,7 @@ class Hardware:
             yield "pca9685_address", (f"{self.pca9685_address:#x} is already "
                                       f"{seen[self.pca9685_address]}'s address")
         yield from _positive(self, "tof_timing_budget_ms", "encoder_rate_hz", "servo_period_us",
-                             "servo_watchdog_timeout_ms")
+                             "servo_watchdog_timeout_ms", "servo_max_rate_deg_per_s")
         if self.tof_timing_budget_ms < 20.0:
             yield "tof_timing_budget_ms", f"must be >= 20 (the VL53L0X's high-speed budget), got " \
                                           f"{self.tof_timing_budget_ms}"
