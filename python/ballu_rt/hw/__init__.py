@@ -93,6 +93,29 @@ def hil_config(robot: Robot) -> dict[str, Any]:
             "encoder_addresses": list(h.encoder_addresses)}
 
 
+def servo_outputs(robot: Robot, kind: str | None = None, *, pwm_root: str = "/sys/class/pwm",
+                  device: str | None = None, i2c: Any = None) -> tuple[list[Any], list[Any]]:
+    """The two knee servos' PWM outputs (left, right) and what they refer to (keep it alive with them).
+
+    ``kind`` (default ``hardware.servo_output``): ``sysfs`` — chip ``hardware.pwm_chip``, channels
+    ``hardware.pwm_left/right_channel`` under ``pwm_root``; ``fake`` — the same on an in-memory tree that
+    enforces the kernel's rules; ``pca9685`` — channels ``hardware.pca9685_left/right_channel`` of the PCA9685
+    at ``hardware.pca9685_address`` on /dev/i2c-``hardware.i2c_bus`` (or ``device``, or the bus ``i2c``)."""
+    h, hwm = robot.hardware, core()
+    kind = kind or h.servo_output
+    if kind in ("sysfs", "fake"):
+        files = (hwm.FakePwmSysfs(chips=h.pwm_chip + 1, npwm=max(2, h.pwm_left_channel + 1,
+                                                              h.pwm_right_channel + 1))
+                 if kind == "fake" else hwm.PosixSysfsFiles())
+        root = "/sys/class/pwm" if kind == "fake" else pwm_root
+        return [hwm.SysfsPwm(files, root, h.pwm_chip, ch) for ch in (h.pwm_left_channel, h.pwm_right_channel)], [files]
+    if kind == "pca9685":
+        i2c = i2c if i2c is not None else open_i2c(robot, emulated=False, device=device)
+        chip = hwm.Pca9685(i2c, h.pca9685_address)
+        return [hwm.Pca9685Pwm(chip, ch) for ch in (h.pca9685_left_channel, h.pca9685_right_channel)], [i2c, chip]
+    raise BalluError(f"unknown servo output {kind!r} (sysfs, pca9685, fake)")
+
+
 def servo_calibrations(robot: Robot) -> list[Any]:
     """Each knee servo's angle ↔ pulse map (left, right), from ``hardware.servo_*``."""
     h = robot.hardware

@@ -74,19 +74,8 @@ class ServoDriverNode(Node):
         hwm = hw.core()
         kind = a.pwm or robot.hardware.servo_output
         h = robot.hardware
-        self._keep: list[Any] = []  # what the outputs refer to: kept alive with them
-        if kind in ("sysfs", "fake"):
-            files = hwm.FakePwmSysfs(npwm=max(2, h.pwm_left_channel + 1, h.pwm_right_channel + 1)) \
-                if kind == "fake" else hwm.PosixSysfsFiles()
-            root = "/sys/class/pwm" if kind == "fake" else a.pwm_root
-            self._keep.append(files)
-            self.outputs = [hwm.SysfsPwm(files, root, h.pwm_chip, ch)
-                            for ch in (h.pwm_left_channel, h.pwm_right_channel)]
-        else:
-            i2c = hw.open_i2c(robot, emulated=False, device=a.device)
-            chip = hwm.Pca9685(i2c, h.pca9685_address)
-            self._keep += [i2c, chip]
-            self.outputs = [hwm.Pca9685Pwm(chip, ch) for ch in (h.pca9685_left_channel, h.pca9685_right_channel)]
+        # what the outputs refer to (the sysfs tree, the I²C bus and chip) is kept alive with them
+        self.outputs, self._keep = hw.servo_outputs(robot, kind, pwm_root=a.pwm_root, device=a.device)
         self.pwm_kind = kind
         self.driver = hwm.ServoDriver(self.outputs, hw.servo_config(robot,
                                                                     watchdog_timeout_ms=a.watchdog_timeout_ms))
