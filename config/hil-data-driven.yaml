@@ -1,4 +1,5 @@
-# Hardware in the loop with the shipped data-driven controller (config/hil.yaml explains the stack): the robot's on-board stack — the real sensor poller (C++ drivers), the real
+# Hardware in the loop with the shipped data-driven controller (config/hil.yaml explains the stack):
+# the robot's on-board stack — the real sensor poller (C++ drivers), the real
 # servo driver (calibration, limits, watchdog), a state source and the controller — against MuJoCo's BALLU,
 # with register-level emulated chips in between. In real time, on wall time, as on the robot.
 #

@@ -1,6 +1,6 @@
 """The hardware layer from Python: the robot file's hardware section reaches the drivers (every key changes
-something), the emulated bus's faults, `ballu-rt hw scan|probe|read`, the servo core's calibration and the fake
-sysfs PWM tree's kernel rules, and the sensor poller / servo driver on a real bus."""
+something), the emulated bus's faults, `ballu-rt hw scan|probe|read`, the servo core's calibration and the
+fake sysfs PWM tree's kernel rules, and the sensor poller / servo driver on a real bus."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ import pytest
 from ballu_rt import hw
 from ballu_rt.cli import main
 from ballu_rt.errors import ConfigError
-from ballu_rt.robot.robot import OverrideError
 from ballu_rt.robot import load_robot
+from ballu_rt.robot.robot import OverrideError
 
 hwm = hw.core()
 
@@ -25,22 +25,24 @@ def robot():
     return load_robot("ballu3")
 
 
-# -- the robot file's hardware section ------------------------------------------------------------------------
+# -- the robot file's hardware section -------------------------------------------------------------------
 def test_two_chips_at_one_address_are_refused_naming_the_key(robot) -> None:
-    with pytest.raises(OverrideError, match="tof_right_address.*0x29 is already tof_left_address"):
+    with pytest.raises(OverrideError, match=r"tof_right_address.*0x29 is already tof_left_address"):
         robot.with_overrides({"hardware.tof_right_address": 0x29})
-    with pytest.raises(OverrideError, match="servo_safe_state.*relaxed"):
+    with pytest.raises(OverrideError, match=r"servo_safe_state.*relaxed"):
         robot.with_overrides({"hardware.servo_safe_state": "floppy"})
     with pytest.raises(OverrideError, match="i2c_clock_hz"):
         robot.with_overrides({"hardware.i2c_clock_hz": 123})
 
 
 def test_a_bad_hardware_key_in_a_file_names_file_line_and_key(tmp_path) -> None:
-    src = (load_robot("ballu3").path)
-    text = open(src).read().replace("  imu_address: 0x6A", "  imu_address: 0x90")
+    from pathlib import Path
+
+    src = Path(load_robot("ballu3").path)
+    text = src.read_text().replace("  imu_address: 0x6A", "  imu_address: 0x90")
     robots = tmp_path / "robots"
     robots.mkdir()
-    (robots / "drag_pitch_yaw.csv").write_text(open(src.replace("ballu3.yaml", "drag_pitch_yaw.csv")).read())
+    (robots / "drag_pitch_yaw.csv").write_text((src.parent / "drag_pitch_yaw.csv").read_text())
     bad = robots / "bad.yaml"
     bad.write_text(text)
     line = next(i for i, t in enumerate(text.splitlines(), 1) if t.startswith("  imu_address:"))
@@ -97,7 +99,7 @@ def test_the_knee_servo_table_inverts_the_four_bar(robot) -> None:
         assert np.interp(k, knee, servo) == pytest.approx(s, abs=2e-3)
 
 
-# -- calibration and the fake sysfs tree ----------------------------------------------------------------------
+# -- calibration and the fake sysfs tree -----------------------------------------------------------------
 def test_calibration_round_trip_and_reversed_servo(robot) -> None:
     left, right = hw.servo_calibrations(robot)
     for a in np.linspace(0, math.pi, 37):
@@ -133,7 +135,7 @@ def test_fake_sysfs_tree_enforces_the_kernels_rules() -> None:
         hwm.SysfsPwm(slow, "/sys/class/pwm", 0, 0).open(20_000_000)  # a second owner in this process
 
 
-# -- the emulated bus and the tools ---------------------------------------------------------------------------
+# -- the emulated bus and the tools ----------------------------------------------------------------------
 def test_emulated_bus_faults_from_python(robot) -> None:
     bus = hw.open_i2c(robot, emulated=True, sleep=False)
     a = robot.hardware.imu_address
@@ -203,7 +205,7 @@ def test_drivers_report_health_through_faults(robot) -> None:
     assert s is not None and not s["valid"] and s["magnet_too_far"]
 
 
-# -- the poller and the servo driver on a real bus ------------------------------------------------------------
+# -- the poller and the servo driver on a real bus -------------------------------------------------------
 @pytest.fixture
 def bus(tmp_path):
     from ballu_rt.bus import Bus, ChannelTable

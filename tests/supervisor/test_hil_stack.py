@@ -1,6 +1,6 @@
-"""`config/hil.yaml` end to end: the on-board stack (the C++ sensor poller and servo driver, emulated chips fed by
-MuJoCo) walks as the truth-fed simulation does, logs every sensor sample at its rate, and the servo watchdog
-fires when the controller is killed with -9."""
+"""`config/hil.yaml` end to end: the on-board stack (the C++ sensor poller and servo driver, emulated chips
+fed by MuJoCo) walks as the truth-fed simulation does, logs every sensor sample at its rate, and the servo
+watchdog fires when the controller is killed with -9."""
 
 from __future__ import annotations
 
@@ -55,7 +55,8 @@ def check_sensor_streams(run_dir) -> None:
 @pytest.mark.parametrize("config, controller, kw", [
     ("config/hil.yaml", "pattern", {}),
     ("config/hil-data-driven.yaml", "data-driven",
-     {"model": str(REPO / "config/controllers/ballu2-2d.npz"), "speed_m_per_s": 0.18, "speed_trim_gain": 0.5}),
+     {"model": str(REPO / "config/controllers/ballu2-2d.npz"), "speed_m_per_s": 0.18,
+      "speed_trim_gain": 0.5}),
 ])
 def test_hil_walks_like_the_truth_fed_simulation(launch_file, config, controller, kw) -> None:
     import json
@@ -83,8 +84,8 @@ def test_the_servo_watchdog_fires_when_the_controller_is_killed(launch_file) -> 
     time.sleep(1.0)
     os.kill(ctrl["pid"], signal.SIGKILL)
     last_cmd_ns = knee.read().t_ns
-    tripped = wait_for(lambda: (s := servo.read()) is not None and bool(s.record["watchdog_tripped"]) and s, 5,
-                       what="the watchdog")
+    tripped = wait_for(lambda: (s := servo.read()) is not None and bool(s.record["watchdog_tripped"]) and s,
+                       5, what="the watchdog")
     trip_after_ms = (int(tripped.record["t_ns"]) - last_cmd_ns) * 1e-6
     # The knee_cmd read just after the kill may be one the controller wrote before dying: its publish stamp is
     # the last command's. The trip is stamped by the servo driver's step (2 ms ticks).

@@ -118,7 +118,8 @@ def _read(args: argparse.Namespace) -> int:
                                gyro_full_scale_dps=s.imu_gyro_full_scale_dps))]
     drivers += [(n, hwm.Vl53l0x(i2c, address=a, timing_budget_us=round(h.tof_timing_budget_ms * 1000)))
                 for n, a in zip(hw.TOF_NAMES, h.tof_addresses, strict=True)]
-    drivers += [(n, hwm.Am4096(i2c, address=a)) for n, a in zip(hw.ENCODER_NAMES, h.encoder_addresses, strict=True)]
+    drivers += [(n, hwm.Am4096(i2c, address=a))
+                for n, a in zip(hw.ENCODER_NAMES, h.encoder_addresses, strict=True)]
     print(f"{robot.name} on {i2c.name()}:")
     failures = 0
     for name, drv in drivers:

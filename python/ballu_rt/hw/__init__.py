@@ -108,11 +108,13 @@ def servo_outputs(robot: Robot, kind: str | None = None, *, pwm_root: str = "/sy
                                                               h.pwm_right_channel + 1))
                  if kind == "fake" else hwm.PosixSysfsFiles())
         root = "/sys/class/pwm" if kind == "fake" else pwm_root
-        return [hwm.SysfsPwm(files, root, h.pwm_chip, ch) for ch in (h.pwm_left_channel, h.pwm_right_channel)], [files]
+        channels = (h.pwm_left_channel, h.pwm_right_channel)
+        return [hwm.SysfsPwm(files, root, h.pwm_chip, ch) for ch in channels], [files]
     if kind == "pca9685":
         i2c = i2c if i2c is not None else open_i2c(robot, emulated=False, device=device)
         chip = hwm.Pca9685(i2c, h.pca9685_address)
-        return [hwm.Pca9685Pwm(chip, ch) for ch in (h.pca9685_left_channel, h.pca9685_right_channel)], [i2c, chip]
+        channels = (h.pca9685_left_channel, h.pca9685_right_channel)
+        return [hwm.Pca9685Pwm(chip, ch) for ch in channels], [i2c, chip]
     raise BalluError(f"unknown servo output {kind!r} (sysfs, pca9685, fake)")
 
 
@@ -135,7 +137,8 @@ def servo_config(robot: Robot, *, watchdog_timeout_ms: float | None = None) -> d
     timeout_ms = h.servo_watchdog_timeout_ms if watchdog_timeout_ms is None else watchdog_timeout_ms
     return {
         "period_us": h.servo_period_us,
-        "calibration": [(a, p[0], b, p[1], low, high) for p in (h.servo_left_pulse_us, h.servo_right_pulse_us)],
+        "calibration": [(a, p[0], b, p[1], low, high)
+                        for p in (h.servo_left_pulse_us, h.servo_right_pulse_us)],
         "limits": [(lo, hi, h.servo_max_rate_rad_per_s)] * 2,
         "safe_state": h.servo_safe_state,
         "safe_angle_rad": sv.relaxed_command_rad,
@@ -144,9 +147,9 @@ def servo_config(robot: Robot, *, watchdog_timeout_ms: float | None = None) -> d
 
 
 def knee_servo_table(robot: Robot, points: int = 181) -> tuple[list[float], list[float]]:
-    """The tendon four-bar's map from knee angle to servo angle, as increasing knee angles and the servo angles
-    that give them (``ballu_rt.model.four_bar``, sampled over ``servos.range_deg``): what the servo driver
-    inverts a knee target with."""
+    """The tendon four-bar's map from knee angle to servo angle, as increasing knee angles and the servo
+    angles that give them (``ballu_rt.model.four_bar``, sampled over ``servos.range_deg``): what the servo
+    driver inverts a knee target with."""
     from ballu_rt.model.four_bar import FourBar
 
     lo, hi = robot.servos.range_rad

@@ -47,7 +47,8 @@ class SmbusAccess:
         try:
             self._bus = SMBus(device)
         except (FileNotFoundError, PermissionError, OSError) as err:
-            raise BalluError(f"cannot open {device}: {err.strerror or err} (I²C enabled? `dtparam=i2c_arm=on`; "
+            raise BalluError(f"cannot open {device}: {err.strerror or err} "
+                             "(I²C enabled? `dtparam=i2c_arm=on`; "
                              "the user in group i2c?)") from None
         self.name = device
 
@@ -123,9 +124,9 @@ def identify(access: RegisterAccess, chip: str, address: int) -> tuple[bool, boo
         counts = w33 & 0x0FFF
         flags = [f for f, bit in (("searching", w33 & 0x8000), ("magnet too far", w34 & 0x4000),
                                   ("magnet too close", w34 & 0x2000)) if bit]
+        reserved = "" if sane else f"; words {w33:#06x} {w34:#06x} have reserved bits set"
         return True, sane, (f"position {counts} ({counts * 360 / 4096:.1f}°), "
-                            f"{', '.join(flags) or 'magnet ok'}" + ("" if sane else f"; words {w33:#06x} {w34:#06x}"
-                                                                 " have reserved bits set"))
+                            f"{', '.join(flags) or 'magnet ok'}{reserved}")
     if chip == "pca9685":
         data = access.read(address, 0x00, 2)
         if data is None:

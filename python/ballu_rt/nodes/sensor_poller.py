@@ -1,4 +1,5 @@
-"""The sensor poller node: the robot's I²C chips read at their rates, samples on ``imu``, ``tof``, ``joint_enc``.
+"""The sensor poller node: the robot's I²C chips read at their rates, samples on ``imu``, ``tof``,
+``joint_enc``.
 
 The reading is done by a C++ thread (``ballu_rt._core.hw.SensorPoller``, cpp/include/ballu/onboard/
 sensor_poller.hpp, which says why a thread in a node and not a C++ process): the IMU at its output rate

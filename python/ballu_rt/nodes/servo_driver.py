@@ -1,4 +1,5 @@
-"""The servo driver node: ``knee_cmd`` to the two knee servos' PWM, what was sent on ``servo_cmd``, a watchdog.
+"""The servo driver node: ``knee_cmd`` to the two knee servos' PWM, what was sent on ``servo_cmd``, a
+watchdog.
 
 A C++ thread (``ballu_rt._core.hw.ServoBridge``, cpp/include/ballu/onboard/servo_bridge.hpp) waits for each
 knee command, maps the knee targets to servo angles through the tendon four-bar (``ballu_rt.model.four_bar``)
@@ -53,7 +54,8 @@ class ServoDriverNode(Node):
         add_set(parser)
         parser.add_argument("--pwm", choices=("sysfs", "pca9685", "fake"),
                             help="the PWM outputs (default: the robot file's hardware.servo_output)")
-        parser.add_argument("--pwm-root", default="/sys/class/pwm", help="sysfs PWM root (default %(default)s)")
+        parser.add_argument("--pwm-root", default="/sys/class/pwm",
+                            help="sysfs PWM root (default %(default)s)")
         parser.add_argument("--device", help="pca9685: the I²C device (default /dev/i2c-<hardware.i2c_bus>)")
         parser.add_argument("--watchdog-timeout-ms", type=positive_float,
                             help="override hardware.servo_watchdog_timeout_ms")
@@ -83,7 +85,8 @@ class ServoDriverNode(Node):
         self.driver.start()
         knee, servo = hw.knee_servo_table(robot)
         self.bridge = hwm.ServoBridge(self.driver, self.bus._core, {
-            "knee_cmd_channel": self.channel("knee_cmd"), "servo_cmd_channel": self.channel("servo_cmd", "writes"),
+            "knee_cmd_channel": self.channel("knee_cmd"),
+            "servo_cmd_channel": self.channel("servo_cmd", "writes"),
             "knee_table_rad": knee, "servo_table_rad": servo, "rt_priority": a.rt_priority})
         self.bridge.start()
         self.trips = 0
@@ -104,7 +107,8 @@ class ServoDriverNode(Node):
             if rep["commands"]:  # the first trip (no command yet) is the start, not news
                 age_ms = (time.monotonic_ns() - rep["last_command_ns"]) * 1e-6
                 warn(self.name, self.bus.namespace,
-                     f"watchdog: no knee_cmd for {age_ms:.0f} ms: knees {self.robot.hardware.servo_safe_state}")
+                     f"watchdog: no knee_cmd for {age_ms:.0f} ms: knees "
+                     f"{self.robot.hardware.servo_safe_state}")
         if st["pwm_error_what"] != self.pwm_error:
             self.pwm_error = st["pwm_error_what"]
             if self.pwm_error:

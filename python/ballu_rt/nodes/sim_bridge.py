@@ -207,7 +207,8 @@ class SimBridgeNode(Node):
             imu, enc, tof = self.sensors.imu(d), self.sensors.encoders(d), self.sensors.tof(d)
             self._write("hil_sensors", sim_time_ns=t_ns, specific_force_m_per_s2=imu.accel_m_per_s2,
                         angular_rate_rad_per_s=imu.gyro_rad_per_s, temp_c=imu.temp_c, tof_range_m=tof.range_m,
-                        tof_status=tof.status, joint_angle_rad=enc.angle_rad, magnet_too_far=enc.magnet_too_far,
+                        tof_status=tof.status, joint_angle_rad=enc.angle_rad,
+                        magnet_too_far=enc.magnet_too_far,
                         magnet_too_close=enc.magnet_too_close)
         truth = None
         for role in ("sim_truth", "state"):
@@ -245,7 +246,8 @@ class SimBridgeNode(Node):
             servo = self.servo_reader.read()
             if servo is not None:
                 r = servo.record
-                self.cmd = hw.pulse_to_binary(self._robot, r["pulse_us"], bool(r["enabled"]), self._calibrations)
+                self.cmd = hw.pulse_to_binary(self._robot, r["pulse_us"], bool(r["enabled"]),
+                                              self._calibrations)
             return self.cmd
         assert self.cmd_reader is not None
         sample = self.cmd_reader.read()

@@ -531,8 +531,9 @@ class Hardware:
     SERVO_OUTPUTS: ClassVar[tuple[str, ...]] = ("sysfs", "pca9685")
     SAFE_STATES: ClassVar[tuple[str, ...]] = ("relaxed", "hold", "limp")
     I2C_CLOCKS_HZ: ClassVar[tuple[int, ...]] = (100_000, 400_000)  # standard and fast mode
-    ENCODER_ADDRESS_KEYS: ClassVar[tuple[str, ...]] = ("encoder_left_hip_address", "encoder_right_hip_address",
-                                                       "encoder_left_knee_address", "encoder_right_knee_address")
+    ENCODER_ADDRESS_KEYS: ClassVar[tuple[str, ...]] = (
+        "encoder_left_hip_address", "encoder_right_hip_address", "encoder_left_knee_address",
+        "encoder_right_knee_address")
 
     @property
     def encoder_addresses(self) -> tuple[int, int, int, int]:
@@ -570,7 +571,8 @@ class Hardware:
                 yield key, f"{addr:#x} is already {seen[addr]}'s address (one bus: every chip its own)"
             seen[addr] = key
         if not 0x08 <= self.pca9685_address <= 0x77:
-            yield "pca9685_address", f"must be a 7-bit device address 0x08..0x77, got {self.pca9685_address:#x}"
+            yield "pca9685_address", (f"must be a 7-bit device address 0x08..0x77, got "
+                                      f"{self.pca9685_address:#x}")
         elif self.servo_output == "pca9685" and self.pca9685_address in seen:
             yield "pca9685_address", (f"{self.pca9685_address:#x} is already "
                                       f"{seen[self.pca9685_address]}'s address")
@@ -582,7 +584,8 @@ class Hardware:
         if self.servo_output not in self.SERVO_OUTPUTS:
             yield "servo_output", f"must be one of {list(self.SERVO_OUTPUTS)}, got {self.servo_output!r}"
         if self.servo_safe_state not in self.SAFE_STATES:
-            yield "servo_safe_state", f"must be one of {list(self.SAFE_STATES)}, got {self.servo_safe_state!r}"
+            yield "servo_safe_state", (f"must be one of {list(self.SAFE_STATES)}, got "
+                                       f"{self.servo_safe_state!r}")
         for key in ("pwm_chip", "pwm_left_channel", "pwm_right_channel"):
             if getattr(self, key) < 0:
                 yield key, f"must be >= 0, got {getattr(self, key)}"
@@ -598,7 +601,8 @@ class Hardware:
         low, high = self.servo_pulse_limits_us
         if not 0.0 < low < high < self.servo_period_us:
             yield "servo_pulse_limits_us", (f"must satisfy 0 < low < high < servo_period_us "
-                                            f"({self.servo_period_us}), got {list(self.servo_pulse_limits_us)}")
+                                            f"({self.servo_period_us}), got "
+                                            f"{list(self.servo_pulse_limits_us)}")
         for key in ("servo_left_pulse_us", "servo_right_pulse_us"):
             a, b = getattr(self, key)
             if a == b:
