@@ -39,4 +39,3 @@ processes:
     writes: [knee_cmd]
     rt_priority: 50               # SCHED_FIFO when permitted (the unit sets LimitRTPRIO=90), else a warning
     watchdog_s: 1.0               # a controller that stops beating is killed and restarted
-    after: [servo_driver]

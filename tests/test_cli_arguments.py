@@ -230,6 +230,7 @@ EXPECTED: dict[str, set[str]] = {
     "ballu-rt log info": {Q}, "ballu-rt log events": {Q}, "ballu-rt log plot": {OUT, Q},
     "ballu-rt log recover": {Q},
     "ballu-rt model check": {R, S, OUT, Q},
+    "ballu-rt hw scan": {R, S, Q}, "ballu-rt hw probe": {R, S, Q}, "ballu-rt hw read": {R, S, Q},
     "ballu-rt sim walk": {D, T, OUT, R, SD, S, Q}, "ballu-rt sim sweep": {R, OUT, SDS, D, T, S, Q},
     "ballu-rt sim xml": {R, S, OUT, Q},
     "ballu-rt up": {N, OUT, D, Q}, "ballu-rt status": {N, Q}, "ballu-rt stop": {N, Q},

@@ -47,7 +47,7 @@ T get(const py::dict& d, const char* key, T fallback) {
 
 [[noreturn]] void raise_os_error(int err, const std::string& what) {
   py::object exc = py::module_::import("builtins").attr("OSError")(err, what);
-  PyErr_SetObject(PyExc_OSError, exc.ptr());
+  PyErr_SetObject(reinterpret_cast<PyObject*>(Py_TYPE(exc.ptr())), exc.ptr());  // FileNotFoundError, ...
   throw py::error_already_set();
 }
 

@@ -160,7 +160,12 @@ def test_installed_service_notifies_systemd_and_its_nodes_read_the_root(installe
         proc.send_signal(signal.SIGTERM)
         while "STOPPING=1" not in got:
             got += notify.recv(4096).decode().split("\n")
-        assert proc.wait(timeout=30) == 0
+        # This machine has no I²C bus and no PWM: the sensor poller and the servo driver fail at start (a final
+        # exit status, as on a Pi with I²C or the PWM overlay not enabled), so the run ends failed — after
+        # READY=1 and with the controller running, which is what this test is about.
+        code = proc.wait(timeout=30)
+        no_hardware = not Path("/dev/i2c-1").exists() or not Path("/sys/class/pwm/pwmchip0").exists()
+        assert code == (1 if no_hardware else 0)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -168,6 +173,9 @@ def test_installed_service_notifies_systemd_and_its_nodes_read_the_root(installe
         notify.close()
     runs = list((state / "out" / "robot").glob("2*/proc/controller.log"))
     assert runs, "the run folder is under the state directory (WorkingDirectory=)"
+    if not Path("/dev/i2c-1").exists():
+        poller = (runs[0].parent / "sensor_poller.log").read_text()
+        assert "cannot open the I²C bus: open /dev/i2c-1" in poller and "dtparam=i2c_arm=on" in poller
 
 
 def _is_controller(pid: int, parent: int) -> bool:

@@ -52,7 +52,12 @@ def open_i2c(robot: Robot, *, emulated: bool, device: str | None = None, sleep: 
     hw = core()
     if not emulated:
         path = device or f"/dev/i2c-{robot.hardware.i2c_bus}"
-        return hw.LinuxI2c(path)
+        try:
+            return hw.LinuxI2c(path)
+        except OSError as err:
+            raise BalluError(f"cannot open the I²C bus: {err.strerror or err} (is I²C enabled, "
+                             "`dtparam=i2c_arm=on`, and the user in group i2c? `--i2c emulated` for no "
+                             "hardware)") from None
     bus = hw.EmulatedI2c(clock_hz=robot.hardware.i2c_clock_hz, sleep=sleep)
     for _name, chip, address in chips(robot):
         bus.attach(chip, address)

@@ -81,7 +81,14 @@ class ServoDriverNode(Node):
         self.pwm_kind = kind
         self.driver = hwm.ServoDriver(self.outputs, hw.servo_config(robot,
                                                                     watchdog_timeout_ms=a.watchdog_timeout_ms))
-        self.driver.open()  # raises naming the output and the errno (e.g. EBUSY: another driver has it)
+        self.opened = False
+        try:
+            self.driver.open()
+            self.opened = True
+        except OSError as err:  # names the output and the errno (EBUSY: another driver has it, ...)
+            hint = ("is `dtoverlay=pwm-2chan` in /boot/firmware/config.txt, and the user in group gpio? "
+                    "`--pwm fake` for no hardware") if kind == "sysfs" else "`--pwm fake` for no hardware"
+            raise BalluError(f"cannot open the servo outputs: {err.strerror or err} ({hint})") from None
         self.driver.start()
         knee, servo = hw.knee_servo_table(robot)
         self.bridge = hwm.ServoBridge(self.driver, self.bus._core, {
@@ -119,7 +126,7 @@ class ServoDriverNode(Node):
         if bridge is not None:
             bridge.stop()
         driver = getattr(self, "driver", None)
-        if driver is not None:
+        if driver is not None and getattr(self, "opened", False):
             driver.go_safe()
             driver.stop()
             st = driver.status()
