@@ -160,9 +160,9 @@ def test_installed_service_notifies_systemd_and_its_nodes_read_the_root(installe
         proc.send_signal(signal.SIGTERM)
         while "STOPPING=1" not in got:
             got += notify.recv(4096).decode().split("\n")
-        # This machine has no I²C bus and no PWM: the sensor poller and the servo driver fail at start (a final
-        # exit status, as on a Pi with I²C or the PWM overlay not enabled), so the run ends failed — after
-        # READY=1 and with the controller running, which is what this test is about.
+        # This machine has no I²C bus and no PWM: the sensor poller and the servo driver fail at start (a
+        # final exit status, as on a Pi with I²C or the PWM overlay not enabled), so the run ends failed —
+        # after READY=1 and with the controller running, which is what this test is about.
         code = proc.wait(timeout=30)
         no_hardware = not Path("/dev/i2c-1").exists() or not Path("/sys/class/pwm/pwmchip0").exists()
         assert code == (1 if no_hardware else 0)
