@@ -1,6 +1,8 @@
 #include "ballu/hw/emulated_i2c.hpp"
 
+#include <cerrno>
 #include <chrono>
+#include <ctime>
 #include <thread>
 
 #include "ballu/bus/clock.hpp"
@@ -118,9 +120,12 @@ I2cStatus EmulatedI2c::transfer(uint8_t addr, std::span<const I2cMsg> msgs) noex
   }
   busy_ns_.fetch_add(static_cast<uint64_t>(busy), std::memory_order_relaxed);
   if (busy > 0 && sleep) {  // outside the lock: physics may feed the models meanwhile
+    // A sleep, not a spin: the caller's thread is off the CPU while "the wire" is busy, as with an
+    // interrupt-driven controller (i2c-dev blocks in the kernel). It overshoots by the scheduler's wake-up
+    // latency (tens of µs here), as the kernel's completion does.
     const int64_t until = bus::monotonic_ns() + busy;
-    if (busy > 200'000) std::this_thread::sleep_for(std::chrono::nanoseconds(busy - 100'000));
-    while (bus::monotonic_ns() < until) {
+    timespec ts{static_cast<time_t>(until / 1'000'000'000), static_cast<long>(until % 1'000'000'000)};
+    while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
     }
   }
   return status;

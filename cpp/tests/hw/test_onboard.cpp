@@ -265,6 +265,9 @@ TEST(servo_bridge_drives_the_pwm_and_trips_when_commands_stop) {
   }
   CHECK(tripped);
   CHECK(seen < 400'000'000);  // 100 ms + 2 ms tick + 10 ms publish; generous for a loaded machine
+  // The knees go to the safe state at the slew limit (0.5 rad at 100 rad/s: 5 ms): look a little later.
+  std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  servo_r.read(out.data(), out.size());
   bus::get(out.data(), bus::field(sc, "pulse_us", bus::DType::kFloat64, 2), pulse);
   CHECK(std::fabs(pulse[0] - 500) < 1.0);
   bridge.stop();

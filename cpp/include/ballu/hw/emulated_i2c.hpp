@@ -48,8 +48,9 @@ struct I2cFaults {
 };
 
 // Transfer time: at `clock_hz` (100 kHz standard, 400 kHz fast mode) a transaction of n bytes on the wire
-// (address bytes included) takes about (9 n + 2) / clock_hz s. `sleep`: the transfer really takes that long
-// (poll budgets as on the robot); else the time is only counted (`bus_busy_ns`).
+// (address bytes included) takes about (9 n + 2) / clock_hz s. `sleep`: the transfer really takes that long,
+// the calling thread asleep meanwhile (poll budgets and CPU use as on the robot); else the time is only
+// counted (`bus_busy_ns`).
 struct I2cTiming {
   uint32_t clock_hz = 0;  // 0: instant
   bool sleep = true;
