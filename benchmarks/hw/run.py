@@ -74,6 +74,17 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime, stime (fields 14, 15 of stat)
 
 
+def thread_cpu_s(pid: int) -> dict[str, float]:
+    """CPU seconds per thread name (the C++ threads are named: ballu-poller, ballu-servo, ...)."""
+    out: dict[str, float] = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        with contextlib.suppress(OSError):
+            name = (task / "comm").read_text().strip()
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+            out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / CLK_TCK
+    return out
+
+
 def rss_mb(pid: int, key: str = "VmHWM") -> float:
     m = re.search(rf"^{key}:\s+(\d+) kB", Path(f"/proc/{pid}/status").read_text(), re.M)
     return int(m.group(1)) / 1024 if m else float("nan")
@@ -180,6 +191,7 @@ def main() -> int:
         lat = Latency(bus)
         window = max(5.0, a.duration - 10.0)
         cpu0 = {n: cpu_s(pid) for n, pid in pids.items()}
+        threads0 = {n: thread_cpu_s(pid) for n, pid in pids.items()}
         t0 = time.monotonic()
         bar = tqdm(total=round(window), desc="hil", unit="s", disable=a.quiet, leave=False)
         while (elapsed := time.monotonic() - t0) < window:
@@ -189,6 +201,8 @@ def main() -> int:
         bar.close()
         wall = time.monotonic() - t0
         cpu = {n: (cpu_s(pid) - cpu0[n]) / wall for n, pid in pids.items()}
+        threads = {n: {t: (v - threads0[n].get(t, 0.0)) / wall for t, v in thread_cpu_s(pid).items()}
+                   for n, pid in pids.items()}
         rss = {n: rss_mb(pid) for n, pid in pids.items()}
         code = sup.wait(timeout=a.duration + 120)
     finally:
@@ -215,6 +229,7 @@ def main() -> int:
             "goal_p99_ms": 10.0,
         },
         "cpu_fraction_of_one_core": {**cpu, "total": total},
+        "cpu_fraction_by_thread": threads,
         "peak_rss_mb": rss,
         "pi_zero_2w_estimate": {
             "assumption": "CPU time scales with single-thread 7-Zip MIPS: this machine (7z b -mmt1) vs the "

@@ -1,5 +1,7 @@
 #include "ballu/drivers/servo.hpp"
 
+#include <pthread.h>
+
 #include <algorithm>
 #include <cerrno>
 #include <chrono>
@@ -108,14 +110,26 @@ void ServoDriver::command(const double target_rad[2], bool enable, int64_t comma
   }
   const int64_t now = clock_();
   const int64_t t = std::min(command_t_ns, now);  // a future time must not postpone the watchdog
-  std::lock_guard lock(mutex_);
-  if (have_command_ && t < command_t_ns_) return;  // older than the one held: out of order
-  have_command_ = true;
-  target_[0] = target_rad[0];
-  target_[1] = target_rad[1];
-  command_enable_ = enable;
-  command_t_ns_ = t;
-  status_.command_seq = seq;
+  bool changed;
+  {
+    std::lock_guard lock(mutex_);
+    if (have_command_ && t < command_t_ns_) return;  // older than the one held: out of order
+    changed = !have_command_ || target_[0] != target_rad[0] || target_[1] != target_rad[1] ||
+              command_enable_ != enable || status_.watchdog_tripped;
+    have_command_ = true;
+    target_[0] = target_rad[0];
+    target_[1] = target_rad[1];
+    command_enable_ = enable;
+    command_t_ns_ = t;
+    status_.command_seq = seq;
+  }
+  if (changed) {  // a refresh of the same target only moves the watchdog's deadline: no need to wake
+    {
+      std::lock_guard lock(thread_mutex_);
+      kick_ = true;
+    }
+    wake_.notify_one();
+  }
 }
 
 void ServoDriver::step(int64_t now_ns) {
@@ -170,6 +184,14 @@ void ServoDriver::step(int64_t now_ns) {
     status_.t_ns = now_ns;
     ++status_.steps;
     if (enable) have_output_ = true;
+    // Settled (every output at its goal, or off): nothing changes until the watchdog's deadline or a new
+    // command, so the thread may sleep until then instead of ticking.
+    bool settled = true;
+    for (int i = 0; i < 2 && enable; ++i) {
+      const ServoLimits& l = cfg_.limits[i];
+      settled &= status_.angle_rad[i] == std::clamp(target[i], l.min_angle_rad, l.max_angle_rad);
+    }
+    idle_until_ns_ = !settled ? 0 : tripped ? kIdleForever : command_t_ns_ + cfg_.watchdog_timeout_ns + 1;
   }
   last_step_ns_ = now_ns;
   stepped_ = true;
@@ -215,7 +237,10 @@ void ServoDriver::step(int64_t now_ns) {
   }
   std::lock_guard lock(mutex_);
   status_.pwm_error = err;
-  if (failed != 0) status_.pwm_error_what = std::move(what);
+  if (failed != 0) {
+    status_.pwm_error_what = std::move(what);
+    idle_until_ns_ = 0;  // a failed write is retried at the next tick
+  }
   status_.pwm_errors += failed;
 }
 
@@ -229,6 +254,7 @@ void ServoDriver::start() {
   if (thread_.joinable()) return;
   stop_ = false;
   thread_ = std::thread([this] { run(); });
+  pthread_setname_np(thread_.native_handle(), "ballu-servo");
 }
 
 void ServoDriver::stop() {
@@ -247,12 +273,31 @@ void ServoDriver::run() {
   std::unique_lock lock(thread_mutex_);
   while (!stop_) {
     lock.unlock();
-    step(clock_());
+    const int64_t now_c = clock_();
+    step(now_c);
+    int64_t idle_until;
+    {
+      std::lock_guard status_lock(mutex_);
+      idle_until = idle_until_ns_;
+    }
     lock.lock();
     next += tick;
     const auto now = steady_clock::now();
     if (next + tick < now) next = now;  // fell behind by more than a tick (a stall): no burst of steps
-    wake_.wait_until(lock, next, [this] { return stop_; });
+    if (idle_until != 0 && !kick_) {
+      // Settled: sleep until the watchdog's deadline (or forever, tripped), or until a command changes
+      // something (command() kicks), at least until the next tick.
+      if (idle_until == kIdleForever) {
+        wake_.wait(lock, [this] { return stop_ || kick_; });
+      } else {
+        const auto wake = std::max(next, now + std::chrono::nanoseconds(idle_until - now_c));
+        wake_.wait_until(lock, wake, [this] { return stop_ || kick_; });
+      }
+      next = steady_clock::now();  // the tick grid resumes from the wake-up
+    } else {
+      wake_.wait_until(lock, next, [this] { return stop_; });
+    }
+    kick_ = false;
   }
 }
 

@@ -1,5 +1,7 @@
 #include "ballu/onboard/hil_feeder.hpp"
 
+#include <pthread.h>
+
 #include <algorithm>
 
 #include "ballu/bus/clock.hpp"
@@ -67,6 +69,7 @@ void HilFeeder::start() {
   // The newest values already there (a restarted poller), then every new one.
   if (const bus::ReadResult r = reader_.read(rec_.data(), rec_.size()); r.seq != 0 && !r.corrupt) feed(rec_.data());
   thread_ = std::thread([this] { loop(); });
+  pthread_setname_np(thread_.native_handle(), "ballu-hil-feed");
 }
 
 void HilFeeder::stop() {

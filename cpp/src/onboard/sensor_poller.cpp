@@ -40,6 +40,7 @@ struct SensorPoller::Task {
   int64_t period_ns = 0;
   int64_t due_ns = 0;      // next grid point
   int64_t retry_ns = 0;    // a not-ready retry before the next grid point (0: none)
+  bool retried = false;    // this period's sample needed a retry (its time re-locks the grid)
   std::string name;
 };
 
@@ -71,19 +72,19 @@ SensorPoller::SensorPoller(hw::I2cBus& i2c, const bus::Bus& shm, PollerConfig co
   if (imu_w_) {
     imu_ = std::make_unique<drivers::Ism330dhcx>(i2c_, cfg_.imu_config);
     const double rate = cfg_.imu_config.odr_hz / std::max(1u, cfg_.imu_divisor);
-    tasks_.push_back({Task::kImu, 0, static_cast<int64_t>(std::llround(1e9 / rate)), 0, 0, "imu"});
+    tasks_.push_back({Task::kImu, 0, static_cast<int64_t>(std::llround(1e9 / rate)), 0, 0, false, "imu"});
   }
   if (tof_w_) {
     for (size_t i = 0; i < cfg_.tof.size(); ++i) {
       tof_.push_back(std::make_unique<drivers::Vl53l0x>(i2c_, cfg_.tof[i]));
-      tasks_.push_back({Task::kTof, i, static_cast<int64_t>(cfg_.tof[i].timing_budget_us) * 1000, 0, 0,
+      tasks_.push_back({Task::kTof, i, static_cast<int64_t>(cfg_.tof[i].timing_budget_us) * 1000, 0, 0, false,
                         cfg_.tof.size() == 2 ? (i == 0 ? "tof_left" : "tof_right") : "tof_" + std::to_string(i)});
     }
   }
   if (enc_w_) {
     for (size_t i = 0; i < 4; ++i) enc_[i] = std::make_unique<drivers::Am4096>(i2c_, cfg_.encoder_config[i]);
     tasks_.push_back({Task::kEncoders, 0, static_cast<int64_t>(std::llround(1e9 / cfg_.encoder_rate_hz)), 0, 0,
-                      "joint_enc"});
+                      false, "joint_enc"});
   }
   stats_ = std::vector<IntervalStats>(tasks_.size());
   samples_ = std::vector<std::atomic<uint64_t>>(tasks_.size());
@@ -119,9 +120,11 @@ void SensorPoller::start() {
     // Stagger the first polls so the tasks do not all fall on the same instant.
     tasks_[i].due_ns = t0 + static_cast<int64_t>(i) * 250'000;
     tasks_[i].retry_ns = 0;
+    tasks_[i].retried = false;
   }
   running_.store(true, std::memory_order_release);
   thread_ = std::thread([this] { loop(); });
+  pthread_setname_np(thread_.native_handle(), "ballu-poller");  // `top -H`, /proc/PID/task/TID/comm
   if (cfg_.rt_priority > 0) {
     sched_param sp{};
     sp.sched_priority = cfg_.rt_priority;
@@ -175,13 +178,34 @@ void SensorPoller::loop() {
 
 void SensorPoller::run_task(Task& t, int64_t now) {
   const size_t ti = static_cast<size_t>(&t - tasks_.data());
+  // Chips with a data-ready flag (IMU, ToF) set the pace. Their grid runs 1 % faster than the nominal period,
+  // so it drifts early against the chip; a poll that finds no new data is retried after `not_ready_retry_ns`,
+  // and the sample a retry finds re-locks the grid: the next poll is due one period after it, minus a guard
+  // (a twentieth of the period, at most 1 ms). So the poller follows the chip's own oscillator (faster or
+  // slower than ours) with a retry every few periods, and a late poll (the bus busy with another chip) does
+  // not shift the grid: no sample is skipped. Encoders have no data-ready flag: a fixed grid.
   auto reschedule = [&](drivers::ReadResult r) {
+    // (an IMU read at a divisor of its ODR always finds data: it is read on a fixed grid too)
+    const bool paced = t.kind == Task::kTof || (t.kind == Task::kImu && cfg_.imu_divisor <= 1);
     if (r == drivers::ReadResult::kNotReady && now + cfg_.not_ready_retry_ns < t.due_ns + t.period_ns) {
       not_ready_[ti].fetch_add(1, std::memory_order_relaxed);
       t.retry_ns = now + cfg_.not_ready_retry_ns;
+      t.retried = true;
       return;
     }
     t.retry_ns = 0;
+    if (paced && r == drivers::ReadResult::kNew) {
+      const int64_t fast = t.period_ns - t.period_ns / 100;
+      const int64_t guard = std::min<int64_t>(t.period_ns / 20, 1'000'000);
+      if (t.retried || t.due_ns + fast <= now) {
+        t.due_ns = now + t.period_ns - guard;  // locked onto the sample just found
+      } else {
+        t.due_ns += fast;
+      }
+      t.retried = false;
+      return;
+    }
+    t.retried = false;
     if (t.due_ns <= now) {
       t.due_ns += t.period_ns;
       if (t.due_ns <= now) t.due_ns += ((now - t.due_ns) / t.period_ns + 1) * t.period_ns;  // skipped: stay on grid

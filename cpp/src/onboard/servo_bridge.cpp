@@ -57,6 +57,7 @@ void ServoBridge::start() {
   stop_.store(false);
   running_.store(true, std::memory_order_release);
   thread_ = std::thread([this] { loop(); });
+  pthread_setname_np(thread_.native_handle(), "ballu-servo-cmd");
   if (cfg_.rt_priority > 0) {
     sched_param sp{};
     sp.sched_priority = cfg_.rt_priority;

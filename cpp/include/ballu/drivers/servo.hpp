@@ -31,6 +31,10 @@
 //
 // The clock is injectable (tests step time and call step() themselves); the thread sleeps to absolute
 // deadlines on CLOCK_MONOTONIC (condition_variable::wait_until on steady_clock) and calls step(clock()).
+// Settled (every knee at its target, no failed write), there is nothing to do until the watchdog's deadline
+// or a command that changes the target: the thread sleeps until the earlier of the two (command() wakes it)
+// instead of ticking — a controller refreshing the same target at 100 Hz costs no wake-ups. The trip then
+// happens at the deadline itself (+ the wake-up latency), not at the next tick.
 // Thread safety: command() and status() may be called from any thread at any time; step() is serialised.
 // command() reads the clock too (to bound a future timestamp), so an injected clock must be thread-safe
 // when the thread runs.
@@ -139,9 +143,13 @@ class ServoDriver {
   int64_t last_step_ns_ = 0;
   bool stepped_ = false;
 
+  static constexpr int64_t kIdleForever = INT64_MAX;
+  int64_t idle_until_ns_ = 0;  // (under mutex_) settled until then: 0 = moving, tick; kIdleForever = until a command
+
   std::mutex thread_mutex_;
   std::condition_variable wake_;
   bool stop_ = false;
+  bool kick_ = false;  // a command changed something: step now
   std::thread thread_;
 };
 

@@ -10,11 +10,12 @@
 // publishes it.
 //
 // Scheduling (one bus: transfers are serial anyway): each sensor is a task with a next-due time; the thread
-// sleeps until the earliest, runs it, and reschedules it one period later (periods are kept on a fixed grid,
-// so a late poll does not shift the following ones). A task whose chip has no new data yet (kNotReady: the
-// chip's oscillator runs a little slower than ours) is retried after a short delay instead of waiting a whole
-// period. Rates: the IMU at its ODR divided by `imu_divisor`; each ToF at its timing budget; the four encoders
-// together at `encoder_rate_hz`.
+// sleeps until the earliest, runs it, and reschedules it. Chips with a data-ready flag (IMU, ToF) set the
+// pace: the next poll is due a period after the last new sample minus a small guard, so the poller follows
+// the chip's own oscillator; a poll that finds no new data (kNotReady) is retried after
+// `not_ready_retry_ns`. The encoders (no data-ready flag) are read on a fixed grid, where a late poll does not
+// shift the following ones. Rates: the IMU at its ODR divided by `imu_divisor`; each ToF at its timing budget;
+// the four encoders together at `encoder_rate_hz`.
 //
 // Failure: a sensor's problems never stop the others. Its driver's health goes degraded/failed (health.hpp),
 // a failed chip is re-probed by its driver (driver.hpp); joint_enc records mark a failed or invalid encoder
