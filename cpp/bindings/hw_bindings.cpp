@@ -9,6 +9,9 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <algorithm>
+#include <chrono>
+#include <thread>
 #include <cmath>
 #include <cstring>
 #include <memory>
@@ -195,13 +198,32 @@ py::dict servo_status_dict(const drivers::ServoStatus& s) {
   return d;
 }
 
-// A servo driver that can also be sent to its safe state on purpose (a node stopping): a command as old as
-// twice the watchdog's timeout trips it at the next step, exactly as a dead controller would.
-void go_safe(drivers::ServoDriver& d) {
-  const drivers::ServoStatus st = d.status();
-  const int64_t now = bus::monotonic_ns();
-  d.command(st.angle_rad, st.enabled, now - 2 * d.config().watchdog_timeout_ns - 1, st.command_seq);
-  d.step(now);
+// A servo driver sent to its safe state on purpose (a node stopping): a command as old as twice the
+// watchdog's timeout trips it, exactly as a dead controller would; then the knees are stepped (at the slew
+// limit) until they are there, for at most `timeout_s`. Returns whether they got there.
+bool go_safe(drivers::ServoDriver& d, double timeout_s) {
+  const drivers::ServoConfig& cfg = d.config();
+  drivers::ServoStatus st = d.status();
+  const int64_t start = bus::monotonic_ns();
+  d.command(st.angle_rad, st.enabled, start - 2 * cfg.watchdog_timeout_ns - 1, st.command_seq);
+  const int64_t deadline = start + static_cast<int64_t>(timeout_s * 1e9);
+  for (;;) {
+    const int64_t now = bus::monotonic_ns();
+    d.step(now);
+    st = d.status();
+    bool there = true;
+    if (cfg.safe.kind == drivers::SafeState::kAngle) {
+      for (int i = 0; i < 2; ++i) {
+        const auto& l = cfg.limits[i];
+        there &= st.angle_rad[i] == std::clamp(cfg.safe.angle_rad, l.min_angle_rad, l.max_angle_rad);
+      }
+    } else if (cfg.safe.kind == drivers::SafeState::kLimp) {
+      there = !st.enabled;
+    }
+    if (there && st.pwm_error == 0) return true;
+    if (now >= deadline) return false;
+    std::this_thread::sleep_for(std::chrono::nanoseconds(cfg.tick_ns));
+  }
 }
 
 }  // namespace
@@ -494,8 +516,9 @@ void bind_hw(py::module_& m) {
           }, py::arg("target_rad"), py::arg("enable"), py::arg("command_t_ns"), py::arg("seq"))
       .def("step", &drivers::ServoDriver::step, py::arg("now_ns"), py::call_guard<py::gil_scoped_release>())
       .def("status", [](const drivers::ServoDriver& d) { return servo_status_dict(d.status()); })
-      .def("go_safe", &go_safe, py::call_guard<py::gil_scoped_release>(),
-           "trip the watchdog now (a node stopping): the outputs go to the safe state");
+      .def("go_safe", &go_safe, py::arg("timeout_s") = 1.0, py::call_guard<py::gil_scoped_release>(),
+           "trip the watchdog now (a node stopping) and step until the knees are in the safe state (at the "
+           "slew limit), at most timeout_s; True when they got there");
 
   // -- the on-board loops -----------------------------------------------------------------------------------
   py::class_<onboard::SensorPoller>(m, "SensorPoller", "The sensor poller's thread (sensor_poller.hpp)")

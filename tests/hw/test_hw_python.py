@@ -271,3 +271,64 @@ def test_the_servo_driver_follows_knee_cmd_and_trips(robot, bus) -> None:
     bridge.stop()
     driver.stop()
     assert bridge.report()["error"] == ""
+
+
+def test_the_imu_divisor_divides_the_imu_rate(robot, bus) -> None:
+    i2c = hw.open_i2c(robot, emulated=True)
+    cfg = hw.poller_config(robot, imu_divisor=4, channels={"tof": "", "joint_enc": ""})
+    poller = hwm.SensorPoller(i2c, bus._core, cfg)
+    poller.init()
+    poller.start()
+    time.sleep(1.0)
+    poller.stop()
+    imu = next(s for s in poller.report()["sensors"] if s["name"] == "imu")
+    assert imu["rate_hz"] == pytest.approx(104.0 / 4)
+    assert 12 <= imu["samples"] <= 27  # 26 Hz for 1 s (a loaded machine may miss a few)
+    assert imu["period"]["p50_ns"] == pytest.approx(4e9 / 104, rel=0.05)
+    with pytest.raises(ValueError, match="imu"):
+        hwm.SensorPoller(i2c, bus._core, {**cfg, "imu_odr_hz": 100.0})  # not a rate of the chip
+
+
+def test_the_servo_node_on_a_sysfs_root_goes_safe_on_sigterm(robot, bus, tmp_path) -> None:
+    """`--pwm sysfs --pwm-root DIR`: the node writes the kernel's files under DIR (regular files here), and a
+    SIGTERM leaves the knees in the safe state."""
+    import signal
+    import subprocess
+    import sys
+
+    chip = tmp_path / "pwmchip0"
+    for ch in (0, 1):
+        (chip / f"pwm{ch}").mkdir(parents=True)
+        for name in ("period", "duty_cycle", "enable", "polarity"):
+            (chip / f"pwm{ch}" / name).write_text("0\n")
+    (chip / "export").write_text("")
+    (chip / "unexport").write_text("")
+    proc = subprocess.Popen([sys.executable, "-m", "ballu_rt.nodes.servo_driver", "-n", bus.namespace,
+                             "--robot", "ballu3", "--pwm", "sysfs", "--pwm-root", str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        w = bus.writer("knee_cmd")
+        rec = w.new_record()
+        knee, servo = hw.knee_servo_table(robot)
+        rec["knee_target_rad"] = [np.interp(1.2, servo, knee)] * 2
+        rec["enable"] = True
+        left = hw.servo_calibrations(robot)[0]
+        bent_ns = round(left.pulse_us(1.2) * 1e3)
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            w.write(rec)
+            if (chip / "pwm0" / "duty_cycle").read_text().strip() == str(bent_ns):
+                break
+            time.sleep(0.01)
+        assert (chip / "pwm0" / "duty_cycle").read_text().strip() == str(bent_ns)
+        assert (chip / "pwm0" / "period").read_text().strip() == "20000000"
+        assert (chip / "pwm0" / "enable").read_text().strip() == "1"
+        proc.send_signal(signal.SIGTERM)
+        out = proc.communicate(timeout=20)[0].decode()
+        assert proc.returncode == 0, out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    relaxed_ns = round(left.pulse_us(robot.servos.relaxed_command_rad) * 1e3)
+    assert (chip / "pwm0" / "duty_cycle").read_text().strip() == str(relaxed_ns), out
+    assert "stopped in the safe state (relaxed)" in out

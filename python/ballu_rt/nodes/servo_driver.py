@@ -127,11 +127,17 @@ class ServoDriverNode(Node):
             bridge.stop()
         driver = getattr(self, "driver", None)
         if driver is not None and getattr(self, "opened", False):
-            driver.go_safe()
-            driver.stop()
+            driver.stop()  # the driver's own thread; go_safe steps the knees to the safe state itself
+            there = driver.go_safe(timeout_s=1.0)
             st = driver.status()
-            log.info("%s: stopped in the safe state (%s), pulses %s µs, %d watchdog trips", self.name,
-                     self.robot.hardware.servo_safe_state, [round(p, 1) for p in st["pulse_us"]], st["trips"])
+            if there:
+                log.info("%s: stopped in the safe state (%s), pulses %s µs, %d watchdog trips", self.name,
+                         self.robot.hardware.servo_safe_state, [round(p, 1) for p in st["pulse_us"]],
+                         st["trips"])
+            else:
+                log.warning("%s: stopped before reaching the safe state (%s): pulses %s µs%s", self.name,
+                            self.robot.hardware.servo_safe_state, [round(p, 1) for p in st["pulse_us"]],
+                            f", PWM error: {st['pwm_error_what']}" if st["pwm_error"] else "")
 
 
 def main(argv: Any = None) -> int:
