@@ -94,6 +94,9 @@ class SensorPollerNode(Node):
         log.info("%s: %s on %s: %d of %d chips answered", self.name, self.robot.name, self.i2c.name(), ok,
                  len(self.poller.report()["sensors"]))
         self.poller.start()
+        note = self.poller.report()["realtime_note"]
+        if note:  # --rt-priority asked for and refused (no CAP_SYS_NICE / RLIMIT_RTPRIO): it still runs
+            log.warning("%s: %s; polling at normal priority", self.name, note)
         self.health_w = self.writer("sensor_health", optional=True)
         self.health_rec = self.health_w.new_record() if self.health_w is not None else None
         self.states: dict[str, str] = {}

@@ -96,6 +96,9 @@ class ServoDriverNode(Node):
             "servo_cmd_channel": self.channel("servo_cmd", "writes"),
             "knee_table_rad": knee, "servo_table_rad": servo, "rt_priority": a.rt_priority})
         self.bridge.start()
+        note = self.bridge.report()["realtime_note"]
+        if note:
+            log.warning("%s: %s; the command thread runs at normal priority", self.name, note)
         self.trips = 0
         self.pwm_error = ""
         log.info("%s: %s servos on %s, watchdog %.0f ms, safe state %s", self.name, robot.name,
