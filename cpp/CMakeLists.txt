@@ -85,7 +85,7 @@ endif()
 
 if(BALLU_BUILD_TESTS)
   enable_testing()
-  foreach(test layout claim seqlock ring futex segment faults)
+  foreach(test layout claim seqlock ring futex segment faults mirror)
     add_executable(test_bus_${test} tests/bus/test_${test}.cpp)
     target_link_libraries(test_bus_${test} PRIVATE ballu_bus)
     target_include_directories(test_bus_${test} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)

@@ -159,6 +159,25 @@ struct PyWriter {
     const void* p = record_ptr(a, size, writer.channel(), true);
     return writer.write_many(p, static_cast<size_t>(a.nbytes()) / size, size);
   }
+  uint64_t write_at(py::handle obj, uint64_t first_seq, const py::array_t<int64_t, py::array::c_style | py::array::forcecast>& t_ns) {
+    const size_t size = writer.record_size();
+    const void* p = fast(obj, true);
+    py::array keep;  // the converted records, when they were not already the channel's dtype
+    size_t bytes = 0;
+    if (p != nullptr) {
+      bytes = static_cast<size_t>(py::reinterpret_borrow<py::array>(obj).nbytes());
+    } else {
+      keep = convert_many(obj).cast<py::array>();
+      p = record_ptr(keep, size, writer.channel(), true);
+      bytes = static_cast<size_t>(keep.nbytes());
+    }
+    const size_t count = bytes / size;
+    if (static_cast<size_t>(t_ns.size()) != count) {
+      throw py::value_error("write_at: " + std::to_string(count) + " records but " + std::to_string(t_ns.size()) +
+                            " publish times");
+    }
+    return writer.write_at(p, count, size, first_seq, t_ns.data());
+  }
 };
 
 py::dict channel_dict(const ChannelLayout& ch) {
@@ -269,6 +288,9 @@ void bind_bus(py::module_& m) {
       .def("write", &PyWriter::write, py::arg("record"),
            "Publish one record (an array of the channel's dtype, or anything the converter accepts); returns its "
            "sequence number")
+      .def("write_at", &PyWriter::write_at, py::arg("records"), py::arg("first_seq"), py::arg("t_ns"),
+           "mirror write: records numbered first_seq, first_seq + 1, ... published at t_ns (another bus's "
+           "numbers and times); resent numbers are dropped, skipped ones are lost records; returns the head")
       .def("write_many", &PyWriter::write_many, py::arg("records"),
            "Publish records in order (streams: one wake-up); returns the last sequence number")
       .def("close", [](PyWriter& w) { w.writer.close(); })

@@ -469,3 +469,41 @@ def test_attach_to_a_channel_a_fast_writer_laps_is_not_corrupt(ns: str) -> None:
     finally:
         writer.send_signal(signal.SIGTERM)
         writer.communicate(timeout=30)
+
+
+def test_mirror_writes_keep_numbers_and_times_and_report_gaps_exactly(tmp_path) -> None:
+    """Writer.write_at (the sync daemon's): another bus's sequence numbers and publish times survive; a resend
+    is dropped; skipped numbers are the readers' lost count, never a silent loss."""
+    import numpy as np
+
+    from ballu_rt.bus import Bus, ChannelTable
+
+    cfg = tmp_path / "ch.yaml"
+    cfg.write_text("channels:\n  s: {kind: stream, capacity: 16, fields: {v: int64}}\n"
+                   "  l: {kind: latest, fields: {v: int64}}\n")
+    ns = f"tmirror{os.getpid()}"
+    bus = Bus.create(ns, ChannelTable.load(cfg), replace_stale=True)
+    try:
+        w, r = bus.writer("s"), bus.reader("s")
+        recs = np.zeros(5, w.dtype)
+        recs["v"] = np.arange(1, 6)
+        assert w.write_at(recs, 1, np.arange(1, 6) * 1000) == 5
+        assert w.write_at(recs[2:], 3, [3000, 4000, 5000]) == 5  # a resend: nothing new
+        recs2 = np.zeros(2, w.dtype)
+        recs2["v"] = [10, 11]
+        assert w.write_at(recs2, 10, [10_000, 11_000]) == 11
+        batch = r.read_new()
+        assert batch.seqs.tolist() == [1, 2, 3, 4, 5, 10, 11]
+        assert batch.records["v"].tolist() == [1, 2, 3, 4, 5, 10, 11]
+        assert batch.t_ns.tolist() == [1000, 2000, 3000, 4000, 5000, 10_000, 11_000]
+        assert batch.lost == 4 and r.lost == 4  # 6..9
+        with pytest.raises(ValueError, match="2 records but 1 publish times"):
+            w.write_at(recs2, 20, [1])
+        lw, lr = bus.writer("l"), bus.reader("l")
+        one = np.zeros(1, lw.dtype)
+        one["v"] = 7
+        assert lw.write_at(one, 42, [123]) == 42
+        sample = lr.read()
+        assert sample.seq == 42 and sample.t_ns == 123 and int(sample.record["v"]) == 7
+    finally:
+        Bus.remove(ns)

@@ -122,6 +122,30 @@ uint64_t Writer::write_many(const void* records, size_t count, size_t record_siz
   return seq;
 }
 
+uint64_t Writer::write_at(const void* records, size_t count, size_t record_size, uint64_t first_seq,
+                          const int64_t* t_ns) {
+  check_open(record_size);
+  if (first_seq == 0 || first_seq >= kMaxSequence - count) {
+    throw Error(ErrorCode::kInvalidArgument, "channel '" + layout_->spec.name + "': a mirrored record's sequence "
+                                                 "number must be 1 .. 2^62, got " + std::to_string(first_seq));
+  }
+  const auto* bytes = static_cast<const std::byte*>(records);
+  uint64_t head = 0;
+  uint64_t result = 0;
+  segment_->access([&] {
+    if (count == 0) {
+      result = control_->head.load(std::memory_order_relaxed);
+    } else if (ring_) {
+      result = ring_->publish_at(bytes, count, first_seq, t_ns);
+    } else {  // latest: only the newest matters
+      result = latest_->publish_at(bytes + (count - 1) * record_size, first_seq + count - 1, t_ns[count - 1]);
+    }
+    if (result == 0) head = control_->head.load(std::memory_order_relaxed);
+  });
+  if (result == 0) corrupt_head(head);
+  return result;
+}
+
 void Writer::close() noexcept {
   if (!segment_) return;
   // A forked child must not release the parent's claim: it only drops its copy.

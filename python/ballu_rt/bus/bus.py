@@ -153,9 +153,12 @@ class Writer:
     record of it, or a dict setting every field. ``write_many(records) -> seq`` publishes an array of records
     in order (a stream's readers are woken once). An array of exactly ``dtype`` goes straight from its bytes
     into shared memory in one C++ call; anything else is checked and converted first (errors name the field).
+    ``write_at(records, first_seq, t_ns) -> head`` is the mirror write of the sync daemon: the records keep
+    another bus's sequence numbers (first_seq, first_seq + 1, ...) and publish times (``t_ns``, one per
+    record); numbers already here are dropped, numbers skipped are lost records for this bus's readers.
     """
 
-    __slots__ = ("_core", "channel", "dtype", "write", "write_many")
+    __slots__ = ("_core", "channel", "dtype", "write", "write_at", "write_many")
 
     def __init__(self, core_bus: _core.Bus, channel: str, dtype: np.dtype) -> None:
         self.channel, self.dtype = channel, dtype
@@ -165,6 +168,7 @@ class Writer:
                                      partial(_as_records, channel, dtype, False))
         self.write = self._core.write
         self.write_many = self._core.write_many
+        self.write_at = self._core.write_at
 
     def new_record(self) -> np.ndarray:
         """A zeroed record (0-d array) to fill in and write."""

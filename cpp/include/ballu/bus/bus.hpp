@@ -41,6 +41,11 @@ class Writer {
   uint64_t write(const void* record, size_t size);
   // `count` contiguous records (streams: one wake-up for all; latest: the last one wins).
   uint64_t write_many(const void* records, size_t count, size_t record_size);
+  // Mirror writes (the sync daemon): records that keep the sequence numbers and publish times they had on
+  // another bus: record i is number first_seq + i, published at t_ns[i]. Numbers at or below the channel's head
+  // are dropped (a resend after a reconnect); numbers skipped over are lost records for this bus's readers
+  // (streams: ring.hpp; latest channels just jump). Returns the channel's head after the write.
+  uint64_t write_at(const void* records, size_t count, size_t record_size, uint64_t first_seq, const int64_t* t_ns);
   void close() noexcept;
 
   bool is_open() const noexcept { return segment_ != nullptr; }

@@ -16,6 +16,12 @@
 // after it yet, is counted in `lost` at once but reported (`lost_now`) with the next record delivered, so that a
 // batch's lost count is exactly the gaps in front of its sequence numbers.
 //
+// Mirror writes (publish_at: the sync daemon copying another bus's stream) keep the other bus's sequence
+// numbers and publish times. Records it never received (the other ring lapped it during a link outage) leave a
+// gap: each missing record n is written as a gap mark (slot.hpp, kGapTime) — a whole slot, so "below head every
+// slot is whole or overwritten" still holds — which readers count as lost instead of delivering. So a reader of
+// the mirror sees the records and the exact gap, as a reader of the original would have.
+//
 // Corruption: below head every slot is whole or overwritten (stamp >= 2 * seq). A slot "not yet written" below
 // an unchanging head, or a head beyond kMaxSequence, is a damaged segment: read() stops and reports it.
 #pragma once
@@ -68,6 +74,36 @@ class StreamRing {
     return n;
   }
 
+  // Writer only (mirror writes). Records numbered first_seq, first_seq + 1, ... with their own publish times.
+  // Records at or below head are dropped (a resend of what is already here); records between head and
+  // first_seq are lost (gap marks, the newest `capacity` of them: older ones would be overwritten anyway).
+  // Returns the new head (unchanged when everything was a duplicate); 0 when head is corrupt or the numbers
+  // are out of range.
+  uint64_t publish_at(const std::byte* records, size_t count, uint64_t first_seq, const int64_t* t_ns) noexcept {
+    uint64_t n = control_->head.load(std::memory_order_relaxed);  // we are the only writer
+    if (n >= kMaxSequence || first_seq == 0 || first_seq >= kMaxSequence - count) return 0;
+    size_t skip = 0;
+    if (first_seq <= n) {
+      skip = static_cast<size_t>(std::min<uint64_t>(n - first_seq + 1, count));
+      if (skip == count) return n;
+    } else if (first_seq > n + 1) {
+      const uint64_t from = std::max(n + 1, first_seq > capacity_ ? first_seq - capacity_ : 1);
+      for (uint64_t g = from; g < first_seq; ++g) slot_write_gap(slot(g), g);
+      n = first_seq - 1;
+      control_->head.store(n, std::memory_order_release);
+    }
+    int64_t last_t = 0;
+    for (size_t i = skip; i < count; ++i) {
+      ++n;
+      last_t = t_ns[i] == kGapTime ? kGapTime + 1 : t_ns[i];  // a real time is never the gap mark
+      slot_write(slot(n), n, last_t, records + i * record_size_, record_size_);
+      control_->head.store(n, std::memory_order_release);
+    }
+    control_->last_write_ns.store(monotonic_ns(), std::memory_order_relaxed);
+    notify(control_->notify_word);
+    return n;
+  }
+
   uint64_t head() const noexcept { return control_->head.load(std::memory_order_acquire); }
   uint64_t capacity() const noexcept { return capacity_; }
 
@@ -93,7 +129,10 @@ class StreamRing {
       int64_t t = 0;
       const size_t k = result.count;
       const SlotRead r = slot_read(slot(c.next), c.next, out_records + k * record_size_, record_size_, &t);
-      if (r == SlotRead::kWhole) {
+      if (r == SlotRead::kWhole && t == kGapTime) {  // lost before it reached this bus: count it, deliver none
+        skip_to(c, c.next + 1);
+        stuck = 0;
+      } else if (r == SlotRead::kWhole) {
         if (seqs != nullptr) seqs[k] = c.next;
         if (t_ns != nullptr) t_ns[k] = t;
         ++result.count;

@@ -55,6 +55,20 @@ class LatestSlot {
     return n;
   }
 
+  // Writer only (mirror writes): the record keeps its sequence number `seq` and publish time from another bus.
+  // A seq at or below head is dropped (returns head); a jump over numbers is fine (readers read only the
+  // newest; the slot is chosen by the record's own number, written before head moves to it).
+  uint64_t publish_at(const std::byte* record, uint64_t seq, int64_t t_ns) noexcept {
+    const uint64_t n = control_->head.load(std::memory_order_relaxed);
+    if (n >= kMaxSequence || seq >= kMaxSequence || seq == 0) return 0;
+    if (seq <= n) return n;
+    slot_write(slot(seq), seq, t_ns, record, record_size_);
+    control_->last_write_ns.store(monotonic_ns(), std::memory_order_relaxed);
+    control_->head.store(seq, std::memory_order_release);
+    notify(control_->notify_word);
+    return seq;
+  }
+
   uint64_t head() const noexcept { return control_->head.load(std::memory_order_acquire); }
 
   // The newest whole record into `out` (record_size bytes); seq 0 if none was ever written.

@@ -38,6 +38,11 @@ inline constexpr uint64_t kMaxSequence = 1ULL << 62;
 inline constexpr unsigned kStuckAttempts = 4096;
 inline constexpr int64_t kStuckNs = 5'000'000;
 
+// A slot that holds no record but the mark "record n was lost before it reached this bus" (a mirror write
+// that skips sequence numbers, see StreamRing::publish_at): whole, with this publish time. No real publish time
+// is negative (CLOCK_MONOTONIC counts from boot), so the mark cannot be mistaken for a record.
+inline constexpr int64_t kGapTime = INT64_MIN;
+
 inline constexpr uint64_t writing_stamp(uint64_t n) noexcept { return 2 * n + 1; }
 inline constexpr uint64_t whole_stamp(uint64_t n) noexcept { return 2 * n; }
 
@@ -52,6 +57,15 @@ inline void slot_write(std::byte* slot, uint64_t n, int64_t t_ns, const std::byt
   std::atomic_thread_fence(std::memory_order_release);
   h->t_ns.store(t_ns, std::memory_order_relaxed);
   store_words(slot_words(slot), record, size);
+  h->stamp.store(whole_stamp(n), std::memory_order_release);
+}
+
+// The gap mark of record n: written as a record is (odd stamp, fence, time, even stamp), without data.
+inline void slot_write_gap(std::byte* slot, uint64_t n) noexcept {
+  SlotHeader* h = slot_header(slot);
+  h->stamp.store(writing_stamp(n), std::memory_order_relaxed);
+  std::atomic_thread_fence(std::memory_order_release);
+  h->t_ns.store(kGapTime, std::memory_order_relaxed);
   h->stamp.store(whole_stamp(n), std::memory_order_release);
 }
 
