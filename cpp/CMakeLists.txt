@@ -60,6 +60,12 @@ add_library(ballu_onboard STATIC
 )
 target_link_libraries(ballu_onboard PUBLIC ballu_hw ballu_bus)
 
+# The sync daemon's data plane: message encoding and channel mirroring (sync/).
+add_library(ballu_mirror STATIC
+  src/sync/mirror.cpp
+)
+target_link_libraries(ballu_mirror PUBLIC ballu_bus ballu_warnings)
+
 # The benchmark binary, called by `ballu-rt bench bus` (built with the Python module, and with the tests).
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/bench_bus.cpp)
   add_executable(ballu_bench_bus bench/bench_bus.cpp)
@@ -91,6 +97,13 @@ if(BALLU_BUILD_TESTS)
     target_include_directories(test_bus_${test} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
     add_test(NAME bus.${test} COMMAND test_bus_${test})
     set_tests_properties(bus.${test} PROPERTIES TIMEOUT 300)
+  endforeach()
+  foreach(test messages mirror)
+    add_executable(test_sync_${test} tests/sync/test_${test}.cpp)
+    target_link_libraries(test_sync_${test} PRIVATE ballu_mirror ballu_bus)
+    target_include_directories(test_sync_${test} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
+    add_test(NAME sync.${test} COMMAND test_sync_${test})
+    set_tests_properties(sync.${test} PROPERTIES TIMEOUT 300)
   endforeach()
   # One test program per hardware part (cpp/tests/hw/test_<part>.cpp).
   foreach(test emulated_bus linux_i2c ism330dhcx_emulator ism330dhcx_driver vl53l0x_emulator vl53l0x_driver

@@ -105,6 +105,12 @@ class StreamReader {
   WaitStatus wait(int64_t deadline_ns) const;
   uint64_t available() const;
 
+  // Deliver from record `next` on (a resume point: the sync daemon's receiver already has everything before
+  // it). Records before `next` are not delivered and not counted lost; if `next` is no longer in the ring,
+  // reading starts at the oldest record and the difference is counted lost, exactly. A `next` beyond the
+  // newest record + 1 waits for that record.
+  void seek(uint64_t next) noexcept { cursor_.next = next == 0 ? 1 : next; cursor_.pending = 0; }
+
   uint64_t lost() const noexcept { return cursor_.lost; }
   uint64_t next_seq() const noexcept { return cursor_.next; }
   const ChannelLayout& channel() const noexcept { return *layout_; }
