@@ -60,6 +60,32 @@ add_library(ballu_onboard STATIC
 )
 target_link_libraries(ballu_onboard PUBLIC ballu_hw ballu_bus)
 
+# The sync link's wire protocol (sync/): the key file, framing, the PSK-authenticated handshake and the
+# encrypted channel, on libsodium (Debian: libsodium-dev).
+find_package(PkgConfig QUIET)
+if(PKG_CONFIG_FOUND)
+  pkg_check_modules(BALLU_SODIUM QUIET IMPORTED_TARGET libsodium)
+endif()
+add_library(ballu_sync STATIC
+  src/sync/key.cpp
+  src/sync/frame.cpp
+  src/sync/handshake.cpp
+  src/sync/secure_channel.cpp
+)
+target_include_directories(ballu_sync PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(ballu_sync PUBLIC ballu_bus ballu_warnings)
+if(BALLU_SODIUM_FOUND)
+  target_link_libraries(ballu_sync PUBLIC PkgConfig::BALLU_SODIUM)
+else()
+  find_path(BALLU_SODIUM_INCLUDE sodium.h)
+  find_library(BALLU_SODIUM_LIBRARY sodium)
+  if(NOT BALLU_SODIUM_INCLUDE OR NOT BALLU_SODIUM_LIBRARY)
+    message(FATAL_ERROR "libsodium not found: install it (Debian/Ubuntu: apt-get install libsodium-dev)")
+  endif()
+  target_include_directories(ballu_sync PUBLIC ${BALLU_SODIUM_INCLUDE})
+  target_link_libraries(ballu_sync PUBLIC ${BALLU_SODIUM_LIBRARY})
+endif()
+
 # The benchmark binary, called by `ballu-rt bench bus` (built with the Python module, and with the tests).
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/bench_bus.cpp)
   add_executable(ballu_bench_bus bench/bench_bus.cpp)
@@ -100,5 +126,13 @@ if(BALLU_BUILD_TESTS)
     target_include_directories(test_hw_${test} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
     add_test(NAME hw.${test} COMMAND test_hw_${test})
     set_tests_properties(hw.${test} PROPERTIES TIMEOUT 300)
+  endforeach()
+  # One test program per part of the sync protocol (cpp/tests/sync/test_<part>.cpp).
+  foreach(test key frame handshake secure_channel fuzz)
+    add_executable(test_sync_${test} tests/sync/test_${test}.cpp)
+    target_link_libraries(test_sync_${test} PRIVATE ballu_sync)
+    target_include_directories(test_sync_${test} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
+    add_test(NAME sync.${test} COMMAND test_sync_${test})
+    set_tests_properties(sync.${test} PROPERTIES TIMEOUT 300)
   endforeach()
 endif()
