@@ -134,6 +134,23 @@ channels:
       period_p50_ns: "int64[7]"        # between published samples (the last 4096)
       period_p99_ns: "int64[7]"
 
+  # The sync daemon's link to the other host (ballu-syncd, one record per heartbeat): whether it is up, round
+  # trip, the other host's clock against ours, traffic, and how old the newest record from the other side is.
+  link:
+    kind: latest
+    fields:
+      t_ns: int64
+      connected: bool
+      reconnects: uint64                # sessions established after the first
+      rtt_ns: int64                     # last PING → PONG (0: none yet)
+      clock_offset_ns: int64            # the other host's CLOCK_MONOTONIC minus ours (NTP estimate)
+      bytes_sent: uint64
+      bytes_received: uint64
+      records_sent: uint64
+      records_received: uint64
+      newest_remote_age_ns: int64       # now − the newest received record's publish time (in our clock); -1: none
+      last_error: "uint8[96]"           # UTF-8, NUL-padded: why the last session ended
+
   # Hardware in the loop: what the simulated robot's sensors sense, as physical quantities (ballu_rt.sim.sensors),
   # from the simulator bridge to the sensor poller's emulated chips (config/hil.yaml).
   hil_sensors:

@@ -72,6 +72,7 @@ add_library(ballu_sync STATIC
   src/sync/handshake.cpp
   src/sync/secure_channel.cpp
   src/sync/mirror.cpp
+  src/sync/daemon.cpp
 )
 target_include_directories(ballu_sync PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(ballu_sync PUBLIC ballu_bus ballu_warnings)
@@ -94,6 +95,12 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/bench_bus.cpp)
   set(BALLU_HAVE_BENCH ON)
 endif()
 
+# The sync daemon (launched by the supervisor; ballu_rt.nodes.syncd finds it next to the module).
+add_executable(ballu-syncd tools/syncd.cpp)
+target_link_libraries(ballu-syncd PRIVATE ballu_sync)
+find_package(Threads REQUIRED)
+target_link_libraries(ballu_sync PUBLIC Threads::Threads)
+
 # Writer / reader processes for the multi-process tests (tests/bus), installed next to the module.
 add_executable(ballu_bus_stress tools/bus_stress.cpp)
 target_link_libraries(ballu_bus_stress PRIVATE ballu_bus)
@@ -104,7 +111,7 @@ if(BALLU_BUILD_PYTHON)
   pybind11_add_module(_core bindings/module.cpp bindings/bus_bindings.cpp bindings/hw_bindings.cpp)
   target_link_libraries(_core PRIVATE ballu_onboard ballu_hw ballu_bus ballu_warnings)
   install(TARGETS _core LIBRARY DESTINATION ballu_rt)
-  install(TARGETS ballu_bus_stress RUNTIME DESTINATION ballu_rt/bin)
+  install(TARGETS ballu_bus_stress ballu-syncd RUNTIME DESTINATION ballu_rt/bin)
   if(BALLU_HAVE_BENCH)
     install(TARGETS ballu_bench_bus RUNTIME DESTINATION ballu_rt/bin)
   endif()
