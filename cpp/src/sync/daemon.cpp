@@ -468,6 +468,25 @@ int run_daemon(const DaemonConfig& cfg, const std::atomic<bool>& stop) {
   }
   double backoff = cfg.backoff_s;
   uint64_t sessions = 0;
+  // The same refusal again and again (a wrong key, another schema) is said once, then every minute.
+  std::string last_said;
+  int64_t last_said_ns = 0;
+  uint64_t repeats = 0;
+  auto say_once = [&](const std::string& line) {
+    const int64_t now = bus::monotonic_ns();
+    if (line == last_said && now - last_said_ns < 60'000'000'000) {
+      ++repeats;
+      return;
+    }
+    if (line == last_said) {
+      say(cfg, "%s (%llu times in the last minute)", line.c_str(), static_cast<unsigned long long>(repeats + 1));
+    } else {
+      say(cfg, "%s", line.c_str());
+    }
+    last_said = line;
+    last_said_ns = now;
+    repeats = 0;
+  };
   while (!stop.load()) {
     int fd = -1;
     if (cfg.server) {
@@ -493,7 +512,7 @@ int run_daemon(const DaemonConfig& cfg, const std::atomic<bool>& stop) {
     std::string why;
     auto channel = handshake(cfg, fd, psk, hello, why, stats);
     if (!channel) {
-      say(cfg, "session refused: %s", why.c_str());
+      say_once("session refused: " + why);
       {
         std::lock_guard lock(status_mutex);
         last_error = why;
@@ -510,6 +529,7 @@ int run_daemon(const DaemonConfig& cfg, const std::atomic<bool>& stop) {
     backoff = cfg.backoff_s;
     connected = true;
     say(cfg, "connected (session %llu)", static_cast<unsigned long long>(sessions));
+    last_said.clear();
     Session s(cfg, fd, std::move(*channel), out, in, stats, stop);
     why = s.run();
     connected = false;
