@@ -1,6 +1,6 @@
-"""ballu-syncd between two buses on loopback: channels mirrored both ways with their numbers and times, the link
-record, resume after the workstation side dies (nothing lost that the ring still holds, the exact gap when it
-does not), and refusals with a clear line and no crash: a wrong key, another schema."""
+"""ballu-syncd between two buses on loopback: channels mirrored both ways with their numbers and times, the
+link record, resume after the workstation side dies (nothing lost that the ring still holds, the exact gap
+when it does not), and refusals with a clear line and no crash: a wrong key, another schema."""
 
 from __future__ import annotations
 
@@ -19,7 +19,6 @@ import pytest
 from ballu_rt.bus import Bus, ChannelTable
 from ballu_rt.config.paths import find_config_file
 from ballu_rt.node import heartbeat as hb
-
 from waiting import wait_for
 
 SEND_UP = "imu,tof,events"
@@ -48,9 +47,10 @@ class Host:
 
     def start(self, tmp: Path, *args: str) -> None:
         self.log = tmp / f"{self.ns}.log"
-        self.proc = subprocess.Popen([sys.executable, "-m", "ballu_rt.nodes.syncd", "-n", self.ns, "--name", "sync",
-                                      "--heartbeat-s", "0.05", "--backoff-s", "0.05", "--backoff-max-s", "0.2",
-                                      *args], stdout=open(self.log, "wb"), stderr=subprocess.STDOUT)  # noqa: SIM115
+        argv = [sys.executable, "-m", "ballu_rt.nodes.syncd", "-n", self.ns, "--name", "sync", "--heartbeat-s",
+                "0.05", "--backoff-s", "0.05", "--backoff-max-s", "0.2", *args]
+        out = open(self.log, "wb")  # noqa: SIM115 - the daemon's output, kept open for its life
+        self.proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT)
 
     def stop(self, sig: int = signal.SIGTERM) -> int:
         assert self.proc is not None
@@ -82,7 +82,8 @@ def hosts(tmp_path):
 
 
 def start_pair(tmp_path, robot, ws, port, key, ws_key=None):
-    robot.start(tmp_path, "--listen", f"127.0.0.1:{port}", "--key", str(key), "--send", SEND_UP, "--recv", SEND_DOWN)
+    robot.start(tmp_path, "--listen", f"127.0.0.1:{port}", "--key", str(key), "--send", SEND_UP, "--recv",
+                SEND_DOWN)
     wait_for(lambda: "listening" in robot.output(), 10, "the robot side listening")
     ws.start(tmp_path, "--connect", f"127.0.0.1:{port}", "--key", str(ws_key or key), "--send", SEND_DOWN,
              "--recv", SEND_UP)
@@ -104,8 +105,12 @@ def test_channels_are_mirrored_both_ways_with_numbers_times_and_a_link_record(tm
     dst = ws.bus.reader("imu", start="oldest")
     imu_records(imu, 1, 300)
     got = []
-    wait_for(lambda: got.extend(b.seqs.tolist() if (b := dst.read_new()) is not None else []) or len(got) >= 300,
-             10, "300 imu records on the workstation")
+    def drain() -> bool:
+        b = dst.read_new()
+        got.extend(b.seqs.tolist() if b is not None else [])
+        return len(got) >= 300
+
+    wait_for(drain, 10, "300 imu records on the workstation")
     want = src.read_new()
     assert got == want.seqs.tolist()
     knee = ws.bus.writer("knee_cmd")
@@ -115,7 +120,8 @@ def test_channels_are_mirrored_both_ways_with_numbers_times_and_a_link_record(tm
     for _ in range(20):
         knee.write(k)
     seq = knee.write(k)
-    sample = wait_for(lambda: (s := robot.bus.reader("knee_cmd").read()) is not None and s.seq == seq and s, 10,
+    cmd = robot.bus.reader("knee_cmd")
+    sample = wait_for(lambda: (s := cmd.read()) is not None and s.seq == seq and s, 10,
                       "the newest knee_cmd on the robot")
     assert sample.record["knee_target_rad"].tolist() == [0.5, 0.25]
     # The mirrored command's publish time is in the robot's clock: its age is meaningful there.
@@ -148,14 +154,16 @@ def test_a_restarted_workstation_resumes_without_loss_and_gets_the_exact_gap(tmp
 
     wait_for(lambda: drain() >= 100, 10, "the first 100")
     ws.stop(signal.SIGKILL)                       # the workstation side dies
-    imu_records(imu, 101, 200)                    # 200 more while it is down: the ring (1024) holds them
-    ws.start(tmp_path, "--connect", f"127.0.0.1:{port}", "--key", str(key), "--send", SEND_DOWN, "--recv", SEND_UP)
+    imu_records(imu, 101, 200)  # 200 more while it is down: the ring (1024) holds them
+    ws.start(tmp_path, "--connect", f"127.0.0.1:{port}", "--key", str(key), "--send", SEND_DOWN, "--recv",
+             SEND_UP)
     wait_for(lambda: drain() >= 300, 15, "the 200 written while down")
     assert seqs == list(range(1, 301)) and lost[0] == 0  # nothing lost, nothing twice
     ws.stop(signal.SIGKILL)
     capacity = robot.bus.reader("imu").capacity
     imu_records(imu, 301, capacity + 500)         # more than the ring holds
-    ws.start(tmp_path, "--connect", f"127.0.0.1:{port}", "--key", str(key), "--send", SEND_DOWN, "--recv", SEND_UP)
+    ws.start(tmp_path, "--connect", f"127.0.0.1:{port}", "--key", str(key), "--send", SEND_DOWN, "--recv",
+             SEND_UP)
     last = 300 + capacity + 500
     wait_for(lambda: drain() and seqs[-1] == last, 15, "the newest record")
     assert len(seqs) + lost[0] == last  # every number delivered or counted lost: the exact gap
@@ -199,8 +207,8 @@ def test_another_schema_is_refused_naming_the_channel(tmp_path, hosts) -> None:
         robot.start(tmp_path, "--listen", f"127.0.0.1:{port}", "--key", str(key), "--send", SEND_UP, "--recv",
                     SEND_DOWN)
         wait_for(lambda: "listening" in robot.output(), 10, "the robot side listening")
-        other.start(tmp_path, "--connect", f"127.0.0.1:{port}", "--key", str(key), "--send", SEND_DOWN, "--recv",
-                    SEND_UP)
+        other.start(tmp_path, "--connect", f"127.0.0.1:{port}", "--key", str(key), "--send", SEND_DOWN,
+                    "--recv", SEND_UP)
         wait_for(lambda: "refused" in robot.output(), 10, "the schema refusal")
         line = next(x for x in robot.output().splitlines() if "refused" in x)
         assert "schema mismatch" in line and "'imu'" in line and "extra" in line, line
