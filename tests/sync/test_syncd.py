@@ -47,8 +47,8 @@ class Host:
 
     def start(self, tmp: Path, *args: str) -> None:
         self.log = tmp / f"{self.ns}.log"
-        argv = [sys.executable, "-m", "ballu_rt.nodes.syncd", "-n", self.ns, "--name", "sync", "--heartbeat-s",
-                "0.05", "--backoff-s", "0.05", "--backoff-max-s", "0.2", *args]
+        argv = [sys.executable, "-m", "ballu_rt.nodes.syncd", "-n", self.ns, "--name", "sync",
+                "--heartbeat-s", "0.05", "--backoff-s", "0.05", "--backoff-max-s", "0.2", *args]
         out = open(self.log, "wb")  # noqa: SIM115 - the daemon's output, kept open for its life
         self.proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT)
 
