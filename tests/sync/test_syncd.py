@@ -130,6 +130,11 @@ def test_channels_are_mirrored_both_ways_with_numbers_times_and_a_link_record(tm
                     and r, 10, "an RTT and the records counted")
     assert link["bytes_received"] > 0 and link["newest_remote_age_ns"] >= 0
     assert 0 < link["rtt_ns"] < 1e9
+    from ballu_rt.cli.supervisor import format_link, link_status
+
+    shown = link_status(ws.ns)
+    assert shown is not None and shown["connected"] and shown["records_received"] >= 300
+    assert format_link(shown).startswith("link up, rtt ")
     hbs = robot.bus.reader(hb.heartbeat_channel("sync")).read()
     assert hbs is not None and hbs.record["pid"] == robot.proc.pid
     assert robot.stop() == 0 and ws.stop() == 0

@@ -192,12 +192,56 @@ def format_status(st: dict[str, Any]) -> str:
     return "\n".join(line.rstrip() for line in lines)
 
 
+def link_status(namespace: str) -> dict[str, Any] | None:
+    """The sync daemon's newest ``link`` record on the namespace's bus (None: no link channel, or never
+    written), as plain values; ``age_s`` is how old the record itself is."""
+    import time
+
+    from ballu_rt.bus import Bus
+    from ballu_rt.bus.errors import BusError
+    from ballu_rt.bus.text import decode_text
+
+    try:
+        bus = Bus.attach(namespace)
+        if "link" not in bus.channels():
+            return None
+        sample = bus.reader("link").read()
+    except (BusError, OSError):
+        return None
+    if sample is None:
+        return None
+    r = sample.record
+    out: dict[str, Any] = {name: (decode_text(r[name]) if name == "last_error" else r[name].item())
+                           for name in r.dtype.names}
+    out["age_s"] = (time.monotonic_ns() - sample.t_ns) * 1e-9
+    return out
+
+
+def format_link(link: dict[str, Any]) -> str:
+    state = "up" if link["connected"] else "DOWN"
+    parts = [f"link {state}", f"rtt {link['rtt_ns'] * 1e-6:.2f} ms" if link["rtt_ns"] else "rtt -",
+             f"reconnects {link['reconnects']}",
+             f"sent {link['records_sent']} records / {link['bytes_sent'] / 1e6:.1f} MB",
+             f"received {link['records_received']} / {link['bytes_received'] / 1e6:.1f} MB"]
+    if link["newest_remote_age_ns"] >= 0:
+        parts.append(f"newest remote value {link['newest_remote_age_ns'] * 1e-9:.3f} s old")
+    if not link["connected"] and link["last_error"]:
+        parts.append(f"last error: {link['last_error']}")
+    if link["age_s"] > 5:
+        parts.append(f"(record {link['age_s']:.0f} s old: is ballu-syncd running?)")
+    return ", ".join(parts)
+
+
 def _status(args: argparse.Namespace) -> int:
     import json
 
     with _client(args.namespace) as client:
         st = _check(client.request("status"))
-    print(json.dumps(st, indent=2) if args.json else format_status(st))
+    link = link_status(st["namespace"])
+    if args.json:
+        print(json.dumps({**st, "link": link}, indent=2))
+    else:
+        print(format_status(st) + (f"\n{format_link(link)}" if link else ""))
     return 0
 
 
