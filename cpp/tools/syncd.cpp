@@ -1,8 +1,12 @@
 // ballu-syncd: the sync daemon's process (daemon.hpp). Options:
 //   -n NS (default $BALLU_BUS)  --name NAME (default $BALLU_NODE, else "sync")
-//   --listen HOST:PORT | --connect HOST:PORT   --key FILE
+//   --listen HOST:PORT | --connect HOST:PORT
+//   --key FILE (default $BALLU_SYNC_KEY, else $BALLU_CONFIG_DIR/sync.key, else /etc/ballu-rt/sync.key as root,
+//               else ~/.config/ballu-rt/sync.key: where `ballu-rt sync keygen` writes it)
 //   --send CH[,CH...]  --recv CH[,CH...]  --heartbeat-s S  --link-timeout-s S  --backoff-s S
 //   --backoff-max-s S  --link-channel CH  -q
+#include <unistd.h>
+
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -96,7 +100,19 @@ int main(int argc, char** argv) {
   }
   if (cfg.ns.empty()) usage("no namespace (-n NS or $BALLU_BUS)");
   if (!have_addr) usage("--listen HOST:PORT (robot) or --connect HOST:PORT (workstation)");
-  if (cfg.key_file.empty()) usage("--key FILE (make one with `ballu-rt sync keygen`)");
+  if (cfg.key_file.empty()) {  // where `ballu-rt sync keygen` puts it
+    if (const char* k = std::getenv("BALLU_SYNC_KEY"); k && *k) {
+      cfg.key_file = k;
+    } else if (const char* d = std::getenv("BALLU_CONFIG_DIR"); d && *d) {
+      cfg.key_file = std::string(d) + "/sync.key";
+    } else if (::geteuid() == 0) {
+      cfg.key_file = "/etc/ballu-rt/sync.key";
+    } else if (const char* h = std::getenv("HOME"); h && *h) {
+      cfg.key_file = std::string(h) + "/.config/ballu-rt/sync.key";
+    } else {
+      usage("--key FILE (make one with `ballu-rt sync keygen`)");
+    }
+  }
   if (cfg.send.empty() && cfg.recv.empty()) usage("nothing to mirror (--send, --recv)");
   struct sigaction sa {};
   sa.sa_handler = on_signal;

@@ -1,0 +1,33 @@
+# The off-board architecture (Fig. 2.15) in hardware-in-the-loop, workstation half: the sync daemon mirrors the
+# robot's sensors and state into this namespace and sends the controller's knee commands back; the logger
+# records the robot's sensors as they arrive. The robot half and how to run both: config/hil-offboard-robot.yaml.
+namespace: hil_ws
+channels: channels.yaml
+clock: wall
+run_dir: out/hil-offboard/workstation
+defaults:
+  restart: {policy: on-failure, backoff_s: 0.5, backoff_max_s: 5.0, max_restarts: 5, window_s: 60}
+  stop_timeout_s: 5.0
+external_writers: [teleop]
+processes:
+  sync:
+    module: ballu_rt.nodes.syncd
+    args: [--connect, "127.0.0.1:7447", --send, knee_cmd,
+           --recv, "imu,tof,joint_enc,servo_cmd,sensor_health,state,sim_truth"]
+    reads: [knee_cmd]
+    writes: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, link]
+  logger:
+    module: ballu_rt.nodes.logger
+    rate_hz: 50
+    args: [--out, "{run_dir}/log"]
+    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, knee_cmd, link, events]
+  controller:
+    module: ballu_rt.nodes.controller
+    rate_hz: 100
+    args: [--robot, ballu2]
+    reads: [state, teleop]
+    writes: [knee_cmd]
+    after: [sync]
+after_stop:
+  - module: ballu_rt.cli
+    args: [log, plot, "{run_dir}/log", --out, "{run_dir}/plots"]
