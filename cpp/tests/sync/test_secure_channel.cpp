@@ -1,5 +1,8 @@
 // The secure channel: round trip both ways after a real handshake; tampered, replayed, reordered, truncated and
-// reflected frames fail with a status and close the receiving side; oversized plaintext is refused; final.
+// reflected frames fail with a status and close the receiving side; oversized plaintext is refused; final; and a
+// whole session (handshake, headers, records) over one framed byte stream each way, delivered a byte at a time.
+#include <optional>
+
 #include "check.hpp"
 #include "sync/common.hpp"
 
@@ -162,4 +165,58 @@ TEST(final_message_closes_the_stream) {
   SecureChannel moved = std::move(p.server);
   CHECK(moved.receive_closed());
   CHECK(p.client.open(sealed(moved, "after move"), out) == ChannelStatus::kOk);
+}
+
+TEST(a_whole_session_over_one_byte_stream) {
+  // Both directions as TCP would carry them: framed, then delivered one byte at a time through FrameReader.
+  const Table t = robot_table();
+  Handshake hc(Role::kClient, test_psk(4), local_hello(t));
+  Handshake hs(Role::kServer, test_psk(4), local_hello(t));
+  std::vector<std::byte> to_server, to_client;
+  FrameReader rs, rc;
+  std::optional<SecureChannel> cs, ss;
+  std::vector<std::string> got_by_server, got_by_client;
+  const auto pump = [](std::vector<std::byte>& wire, FrameReader& reader, auto&& on_frame) {
+    for (const std::byte b : wire) {
+      CHECK(reader.push(std::span<const std::byte>(&b, 1)) == FrameStatus::kOk);
+      while (auto f = reader.pop()) on_frame(*f);
+    }
+    wire.clear();
+  };
+  const auto side = [](Handshake& h, std::optional<SecureChannel>& ch, std::vector<std::byte>& out,
+                       std::vector<std::string>& got) {
+    return [&h, &ch, &out, &got](const std::vector<std::byte>& f) {
+      if (!ch) {
+        const HandshakeStatus st = h.receive(f);
+        CHECK(st != HandshakeStatus::kFailed);
+        for (const auto& o : h.outgoing()) append_frame(out, o);
+        if (st == HandshakeStatus::kDone) {
+          ch.emplace(h.keys());
+          append_frame(out, ch->header());
+          for (int i = 0; i < 3; ++i) {
+            std::vector<std::byte> sealed;
+            CHECK(ch->seal(bytes(std::string(role_name(h.role())) + " " + std::to_string(i)), sealed) ==
+                  ChannelStatus::kOk);
+            append_frame(out, sealed);
+          }
+        }
+        return;
+      }
+      std::vector<std::byte> plain;
+      const ChannelStatus st = ch->open(f, plain);
+      CHECK(st == ChannelStatus::kOk || st == ChannelStatus::kHeader);
+      if (st == ChannelStatus::kOk) got.push_back(text(plain));
+    };
+  };
+  for (const auto& o : hc.outgoing()) append_frame(to_server, o);
+  for (const auto& o : hs.outgoing()) append_frame(to_client, o);
+  auto on_server = side(hs, ss, to_client, got_by_server);
+  auto on_client = side(hc, cs, to_server, got_by_client);
+  for (int round = 0; round < 6 && !(to_server.empty() && to_client.empty()); ++round) {
+    pump(to_server, rs, on_server);
+    pump(to_client, rc, on_client);
+  }
+  CHECK(got_by_server == (std::vector<std::string>{"client 0", "client 1", "client 2"}));
+  CHECK(got_by_client == (std::vector<std::string>{"server 0", "server 1", "server 2"}));
+  CHECK(!rs.truncated_at_eof() && !rc.truncated_at_eof());
 }

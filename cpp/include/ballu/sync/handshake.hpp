@@ -30,9 +30,12 @@
 // on it, so even a man in the middle who completed both DH exchanges cannot read or forge traffic. The
 // transcript binds everything in both HELLOs (nonces, public keys, versions, roles, schemas), so a tampered,
 // replayed or reflected HELLO gives different transcripts on the two sides and the AUTH check fails. Role-
-// specific auth keys stop a reflected AUTH. Fresh random nonces on both sides make every transcript unique even
-// if a (broken) RNG repeated an ephemeral key. Sending our AUTH before checking the peer's gives an attacker a
-// MAC of a transcript he chose half of; with a 256-bit random key that allows no useful offline guessing.
+// specific auth keys stop a reflected AUTH. The nonces make every transcript unique per connection on their own
+// (the ephemeral keys already do; the nonces keep that true if the key exchange is ever changed). Sending our
+// AUTH before checking the peer's gives an attacker a MAC of a transcript he chose half of; with a 256-bit random
+// key that allows no useful offline guessing. Both AUTHs cross in flight, so one side can reach kDone while the
+// other fails on the AUTH it received: that side closes the connection, and the first one sees it at its first
+// read (its secure channel never receives a valid stream header). There is no third confirmation message.
 //
 // Failures are statuses with a message (malformed input, "protocol version X, this side speaks Y", "authentication
 // failed (wrong key, or not a ballu-rt peer)", a schema mismatch naming channel and field); a failed handshake
