@@ -18,9 +18,9 @@ defaults:
 processes:
   sync:
     module: ballu_rt.nodes.syncd
-    args: [--listen, "127.0.0.1:7447", --send, "imu,tof,joint_enc,servo_cmd,sensor_health,state,sim_truth",
+    args: [--listen, "127.0.0.1:7447", --send, "imu,tof,joint_enc,servo_cmd,sensor_health,state,sim_truth,sim_info",
            --recv, knee_cmd]
-    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth]
+    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info]
     writes: [knee_cmd, link]
   sensor_poller:
     module: ballu_rt.nodes.sensor_poller

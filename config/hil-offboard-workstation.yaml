@@ -13,14 +13,14 @@ processes:
   sync:
     module: ballu_rt.nodes.syncd
     args: [--connect, "127.0.0.1:7447", --send, knee_cmd,
-           --recv, "imu,tof,joint_enc,servo_cmd,sensor_health,state,sim_truth"]
+           --recv, "imu,tof,joint_enc,servo_cmd,sensor_health,state,sim_truth,sim_info"]
     reads: [knee_cmd]
-    writes: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, link]
+    writes: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info, link]
   logger:
     module: ballu_rt.nodes.logger
     rate_hz: 50
     args: [--out, "{run_dir}/log"]
-    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, knee_cmd, link, events]
+    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info, knee_cmd, link, events]
   controller:
     module: ballu_rt.nodes.controller
     rate_hz: 100
