@@ -105,6 +105,8 @@ def _check_launch(cfg: Any, namespace: str, duration_s: float | None) -> int:
         lockstep = f", in lockstep with {', '.join(spec.lockstep_with)}" if spec.lockstep_with else ""
         verdict = "OK" if problems.get(spec.name) is None else f"ERROR: {problems[spec.name]}"
         print(f"  {spec.name:<14} {what}{after}{lockstep}  [restart {spec.restart.policy.value}]  {verdict}")
+    if cfg.sync is not None:
+        print(f"  sync: {cfg.sync.summary()}")
     for i, step in enumerate(cfg.after_stop):
         error = problems.get(f"after_stop[{i}]")
         if error is not None:

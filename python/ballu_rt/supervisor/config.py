@@ -48,6 +48,7 @@ from typing import Any
 from ballu_rt.config import LocatedDict, LocatedList, load_yaml
 from ballu_rt.errors import ConfigError
 from ballu_rt.supervisor.restart_policy import Policy, RestartPolicy
+from ballu_rt.sync.config import SyncConfig, parse_sync
 
 NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
 EVENTS_CHANNEL = "events"   # written by the supervisor unless a process or an outside writer claims it
@@ -57,7 +58,7 @@ CLOCKS = ("wall", "sim")
 PLACEHOLDERS = frozenset({"run_dir", "namespace", "config_dir", "python", "name"})
 
 TOP_KEYS = frozenset({"namespace", "channels", "clock", "run_dir", "stop_timeout_s", "stall_timeout_s",
-                      "external_writers", "defaults", "processes", "after_stop", "description"})
+                      "external_writers", "defaults", "processes", "after_stop", "description", "sync"})
 PROCESS_KEYS = frozenset({"module", "command", "args", "env", "after", "heartbeat", "ready_timeout_s",
                           "rate_hz", "clock", "cpu_affinity", "rt_priority", "restart", "reads", "writes",
                           "remap", "required", "stop_timeout_s", "watchdog_s", "lockstep_with",
@@ -145,6 +146,7 @@ class LaunchConfig:
     processes: tuple[ProcessSpec, ...]  # in start order
     after_stop: tuple[AfterStop, ...]
     supervisor_writes_events: bool = False
+    sync: SyncConfig | None = None      # the sync daemon's channels and link (ballu_rt.sync.config)
 
     def process(self, name: str) -> ProcessSpec:
         for p in self.processes:
@@ -620,10 +622,12 @@ def load_launch(path: str | Path) -> LaunchConfig:
             after_stop.append(AfterStop(module, command, _str_list(item, "args", placeholders=True),
                                         _positive(item, "timeout_s", DEFAULT_AFTER_STOP_TIMEOUT_S)))
 
+    sync = parse_sync(doc["sync"], doc, "sync", table, config_dir, namespace) if "sync" in doc else None
+
     return LaunchConfig(
         path=path.resolve(), namespace=namespace, channels_path=channels_path, table=table, clock=clock,
         run_dir=_text(doc, "run_dir", f"out/{namespace}"),
         stop_timeout_s=_positive(doc, "stop_timeout_s", max(p.stop_timeout_s for p in specs.values())),
         stall_timeout_s=_stall_timeout(doc, clock), external_writers=external,
         processes=tuple(_start_order(procs, specs)), after_stop=tuple(after_stop),
-        supervisor_writes_events=writer_of.get(EVENTS_CHANNEL) == SUPERVISOR)
+        supervisor_writes_events=writer_of.get(EVENTS_CHANNEL) == SUPERVISOR, sync=sync)
