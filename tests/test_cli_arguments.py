@@ -233,6 +233,7 @@ EXPECTED: dict[str, set[str]] = {
     "ballu-rt hw scan": {R, S, Q}, "ballu-rt hw probe": {R, S, Q}, "ballu-rt hw read": {R, S, Q},
     "ballu-rt sim walk": {D, T, OUT, R, SD, S, Q}, "ballu-rt sim sweep": {R, OUT, SDS, D, T, S, Q},
     "ballu-rt sim xml": {R, S, OUT, Q},
+    "ballu-rt sync keygen": {OUT, Q}, "ballu-rt sync check-key": {Q}, "ballu-rt sync config": {N, OUT, Q},
     "ballu-rt up": {N, OUT, D, Q}, "ballu-rt status": {N, Q}, "ballu-rt stop": {N, Q},
     "ballu-rt restart": {N, Q}, "ballu-rt logs": {N, Q},
     "ControllerNode": {N, Q, V, R}, "LoggerNode": {N, Q, V, OUT}, "SimBridgeNode": {N, Q, V, R, SD, S, D},
