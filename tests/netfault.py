@@ -149,7 +149,9 @@ class _Direction:
             if s.bandwidth_bps is not None:
                 piece = view[:max(1, int(s.bandwidth_bps / 8 * PACING_QUANTUM_S))]
             try:
-                sent = self.dst.send(piece)
+                with self.proxy._lock:  # counted as it goes: whoever has read the bytes sees them counted
+                    sent = self.dst.send(piece)
+                    self.proxy._stats[self.name]["bytes_out"] += sent
             except BlockingIOError:
                 self.blocked = True
                 return
@@ -158,7 +160,6 @@ class _Direction:
                 return
             if sent < len(piece):
                 self.blocked = True
-            self.proxy._count(self.name, "bytes_out", sent)
             self.queued -= sent
             if s.bandwidth_bps is not None:
                 self.next_free = max(self.next_free, now) + sent * 8 / s.bandwidth_bps
