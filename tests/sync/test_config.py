@@ -104,6 +104,7 @@ ERRORS = [
     ({"role": "workstation", "connect": "robot.local:0"}, "sync.connect", 7, "1..65535"),
     ({"key_file": None}, "sync", 2, "missing required key 'sync.key_file'"),
     ({"key_file": '""'}, "sync.key_file", 4, "must not be empty"),
+    ({"key_file": "~nosuchuser0x/sync.key"}, "sync.key_file", 4, "cannot expand '~nosuchuser0x'"),
     ({"role": "both"}, "sync.role", 2, "unknown role 'both'"),
     ({"up": "[]", "down": "[]"}, "sync", 2, "nothing to mirror"),
     ({"heartbeat_s": "-1"}, "sync.heartbeat_s", 7, "> 0"),
@@ -225,7 +226,8 @@ channel_lists = st.one_of(st.lists(st.one_of(st.sampled_from([*NAMES, "gps"]), s
 right_shape = st.fixed_dictionaries({}, optional={
     "role": st.one_of(st.sampled_from(["robot", "workstation", "both"]), scalars),
     "listen": addresses, "connect": addresses,
-    "key_file": st.one_of(st.sampled_from(["/etc/ballu-rt/sync.key", "k.key", "~/k", ""]), scalars),
+    "key_file": st.one_of(st.sampled_from(["/etc/ballu-rt/sync.key", "k.key", "~/k", "~nobody0x/k", ""]),
+                          scalars),
     "up": channel_lists, "down": channel_lists,
     "heartbeat_s": st.one_of(st.floats(), st.integers(), scalars),
     "reconnect": st.one_of(st.fixed_dictionaries({}, optional={

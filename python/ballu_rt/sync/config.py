@@ -16,8 +16,22 @@ rest of the file), or a file of its own (``config/sync.yaml``) holds just that s
 
 Every channel is one of the channel table's; a channel goes one way. The same file may serve both hosts
 (both ``listen`` and ``connect`` given; ``role`` picks the one used). Every mistake is a ConfigError naming
-the file, the line and the key. ``SyncConfig.to_daemon_json()`` is what the daemon reads
-(``DAEMON_JSON_VERSION``).
+the file, the line and the key.
+
+``SyncConfig.to_daemon_json()`` (``ballu-rt sync config FILE``) is what the daemon reads::
+
+    {"version": 1,                      # DAEMON_JSON_VERSION: refuse another
+     "role": "robot", "mode": "listen", # workstation: "connect"
+     "address": "0.0.0.0", "port": 7447,          # the role's: listen (port 0: any) or connect (a name or IP)
+     "key_file": "/etc/ballu-rt/sync.key",        # absolute when the file's was relative to its folder
+     "namespace": "robot",              # the bus to attach to; null: the daemon's -n
+     "channels": [{"name": "imu", "direction": "up",      # up: robot -> workstation; down: the other way
+                   "action": "send",    # this host's part: send (read the local bus) | receive (write it)
+                   "kind": "stream", "capacity": 1024, "record_size": 40,
+                   "fields": [{"name": "t_ns", "type": "int64", "offset": 0}, ...]}, ...],   # to compare
+     "limits": {"heartbeat_s": 0.2, "peer_timeout_s": 1.0, "backoff_s": 0.2, "backoff_max_s": 5.0,
+                "max_record_bytes": 640},           # the largest record mirrored: a frame bound
+     "source": {"path": ".../onboard.yaml", "line": 40}}   # where the section is, for the daemon's errors
 """
 
 from __future__ import annotations
@@ -252,7 +266,11 @@ def parse_sync(section: Any, parent: LocatedDict, key: str, table: Any, base_dir
         raise section.error("key_file", "must not be empty (the pre-shared key: ballu-rt sync keygen)")
     if "\0" in key_text:
         raise section.error("key_file", f"a NUL character is not allowed in a path: {key_text!r}")
-    key_file = Path(base_dir) / Path(key_text).expanduser()
+    try:
+        key_file = Path(base_dir) / Path(key_text).expanduser()
+    except RuntimeError:  # ~user of no such user, or no home
+        raise section.error("key_file", f"cannot expand {key_text.split('/')[0]!r}: no such user's home "
+                                        "folder") from None
     up, down = _channel_list(section, "up", table), _channel_list(section, "down", table)
     for i, name in enumerate(down):
         if name in up:
