@@ -113,6 +113,7 @@ class _Direction:
         self.src_eof = False          # src sent FIN: pass it on once the queue is empty
         self.dst_shut = False
         self.blocked = False          # dst's socket buffer is full: wait until it is writable
+        self.broken = False           # a send failed: the connection is reset
 
     def settings(self) -> Settings:
         return self.proxy._settings[self.name]
@@ -140,7 +141,7 @@ class _Direction:
 
     def pump(self, now: float) -> None:
         """Forward what is due; stop at a full socket (``blocked``) or the bandwidth cap."""
-        while self.queue and not self.blocked:
+        while self.queue and not self.blocked and not self.broken:
             s = self.settings()
             due, view = self.queue[0]
             if s.stall or due > now or self.next_free > now:
@@ -155,8 +156,8 @@ class _Direction:
             except BlockingIOError:
                 self.blocked = True
                 return
-            except OSError:  # the peer is gone (reset): the loop sees it on the next read
-                self.blocked = True
+            except OSError:  # the peer is gone (it reset, or closed and then got data): reset the other side
+                self.broken = True
                 return
             if sent < len(piece):
                 self.blocked = True
@@ -388,7 +389,9 @@ class NetFault:
             for conn in list(self._conns):
                 for d in conn.dirs.values():
                     d.pump(now)
-                if conn.done:
+                if any(d.broken for d in conn.dirs.values()):
+                    self._drop(conn, reset=True)
+                elif conn.done:
                     self._drop(conn, reset=False)
             # interest: read a source with room in its queue, write a destination that was full
             wanted: dict[socket.socket, int] = {}

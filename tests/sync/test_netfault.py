@@ -228,6 +228,36 @@ def test_a_reset_from_one_peer_resets_the_other_and_new_connections_work() -> No
     server.close()
 
 
+def test_a_peer_that_closed_and_gets_data_resets_the_other_side() -> None:
+    """The client closes (FIN) and the server still sends: the client's RST reaches the proxy, which resets
+    the server's side too (and does not spin on the failing send)."""
+    server = Server()
+    with NetFault(server.address) as proxy:
+        client = socket.create_connection(proxy.address, timeout=5.0)
+        peer = server.accept()
+        client.close()
+        with pytest.raises((ConnectionResetError, BrokenPipeError)):
+            for _ in range(200):
+                peer.sendall(b"z" * 1000)
+                time.sleep(0.005)
+        wait_for(lambda: proxy.stats()["connections"]["open"] == 0, 5, "the connection to be dropped")
+        peer.close()
+    server.close()
+
+
+def test_a_refused_target_resets_the_client() -> None:
+    spare = socket.socket()
+    spare.bind(("127.0.0.1", 0))
+    port = spare.getsockname()[1]
+    spare.close()  # nobody listens there now
+    with NetFault(("127.0.0.1", port)) as proxy:
+        client = socket.create_connection(proxy.address, timeout=5.0)
+        with pytest.raises(ConnectionResetError):
+            client.recv(10)
+        assert proxy.stats()["connections"]["refused"] == 1
+        client.close()
+
+
 def test_eof_is_passed_on_after_the_queued_bytes(link) -> None:
     proxy, client, peer = link
     proxy.set("c2s", delay_ms=20)
