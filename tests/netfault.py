@@ -330,9 +330,9 @@ class NetFault:
             server.connect(self.target)
         except OSError:
             server.close()
-            _reset(client)
-            with self._lock:
+            with self._lock:  # counted first: whoever sees the RST sees it counted
                 self._stats["connections"]["refused"] += 1
+            _reset(client)
             return
         for s in (client, server):
             s.setblocking(False)
@@ -346,15 +346,15 @@ class NetFault:
         if conn not in self._conns:
             return
         self._conns.remove(conn)
+        with self._lock:  # counted first: whoever sees the RST or the close sees it counted
+            self._stats["connections"]["open"] -= 1
+            if reset:
+                self._stats["connections"]["reset"] += 1
         for s in (conn.client, conn.server):
             if reset:
                 _reset(s)
             else:
                 s.close()
-        with self._lock:
-            self._stats["connections"]["open"] -= 1
-            if reset:
-                self._stats["connections"]["reset"] += 1
 
     def _run(self) -> None:
         # select() takes a timeout in microseconds; epoll and poll round it up to whole milliseconds
