@@ -116,7 +116,7 @@ def test_jitter_spreads_the_delay_but_never_reorders(link) -> None:
     delays = one_way_delays_ms(client, peer, 40, 0.012)  # sparse: each message's own delay
     assert 1.5 < statistics.median(delays) < 8.5, delays
     assert max(delays) - min(delays) > 2.0, delays       # it does jitter
-    assert min(delays) > 1.0 and max(delays) < 10 + 5, delays
+    assert min(delays) >= 2.0, delays  # never earlier than delay - jitter (a load only adds to it)
     # dense: 3000 small writes; every byte arrives, in order, though each chunk drew its own delay
     payload = b"".join(struct.pack("<I", i) for i in range(3000))
     got: list[bytes] = []
