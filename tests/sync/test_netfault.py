@@ -250,12 +250,12 @@ def test_a_refused_target_resets_the_client() -> None:
     spare.bind(("127.0.0.1", 0))
     port = spare.getsockname()[1]
     spare.close()  # nobody listens there now
-    with NetFault(("127.0.0.1", port)) as proxy:
-        client = socket.create_connection(proxy.address, timeout=5.0)
-        with pytest.raises(ConnectionResetError):
-            client.recv(10)
-        assert proxy.stats()["connections"]["refused"] == 1
-        client.close()
+    with NetFault(("127.0.0.1", port)) as proxy, pytest.raises(ConnectionResetError):
+        try:  # on loopback the RST may come before connect() returns
+            with socket.create_connection(proxy.address, timeout=5.0) as client:
+                client.recv(10)
+        finally:
+            assert proxy.stats()["connections"]["refused"] == 1
 
 
 def test_eof_is_passed_on_after_the_queued_bytes(link) -> None:
