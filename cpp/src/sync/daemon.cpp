@@ -5,10 +5,13 @@
 #include <netinet/in.h>
 #include <netinet/tcp.h>
 #include <poll.h>
+#include <linux/sockios.h>
+#include <sys/ioctl.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <cerrno>
 #include <cmath>
 #include <cstdarg>
@@ -46,6 +49,13 @@ void say(const DaemonConfig& cfg, const char* fmt, ...) {
 }
 
 int64_t ns_of(double s) { return static_cast<int64_t>(std::llround(s * 1e9)); }
+
+// Latest channels are coalesced end to end: the receiver ACKs each latest DATA, and the sender keeps at most
+// kLatestInFlight of them unacknowledged per channel. On a slow or congested link the values produced
+// meanwhile are not queued behind each other — the next one sent is the newest (a window, as TCP's, but of
+// values that replace each other). Also not sent while more than kLatestBacklogBytes wait in our socket.
+constexpr int kLatestInFlight = 4;
+constexpr int kLatestBacklogBytes = 8 * 1024;
 
 bool send_all(int fd, const std::byte* p, size_t n) {
   while (n > 0) {
@@ -106,9 +116,13 @@ struct Stats {
 // One connected, authenticated session.
 class Session {
  public:
-  Session(const DaemonConfig& cfg, int fd, SecureChannel channel, std::vector<std::unique_ptr<Outbound>>& out,
-          std::map<uint16_t, std::unique_ptr<Inbound>>& in, Stats& stats, const std::atomic<bool>& stop)
-      : cfg_(cfg), fd_(fd), ch_(std::move(channel)), out_(out), in_(in), stats_(stats), stop_(stop) {}
+  // `reader`: the handshake's frame reader, with whatever the peer sent after its AUTH already in it (its
+  // stream header, maybe more: they can arrive in the same recv() as the AUTH).
+  Session(const DaemonConfig& cfg, int fd, SecureChannel channel, FrameReader reader,
+          std::vector<std::unique_ptr<Outbound>>& out, std::map<uint16_t, std::unique_ptr<Inbound>>& in,
+          Stats& stats, const std::atomic<bool>& stop)
+      : cfg_(cfg), fd_(fd), ch_(std::move(channel)), reader_(std::move(reader)), out_(out), in_(in), stats_(stats),
+        stop_(stop) {}
 
   // Runs until the session ends; returns why.
   std::string run() {
@@ -171,9 +185,29 @@ class Session {
     return true;
   }
 
+  // Bytes sent but not yet acknowledged by the peer's TCP (SIOCOUTQ): the link's backlog.
+  int backlog() const {
+    int n = 0;
+    return ::ioctl(fd_, SIOCOUTQ, &n) == 0 ? n : 0;
+  }
+
   void send_loop(Outbound& ob) {
     std::vector<std::byte> msg;
     while (alive_.load() && !stop_.load()) {
+      // Nothing is sent on a channel before the peer has said where it is (its RESUME): records sent from where
+      // the last session stopped would land beyond the peer's head, and the ones in between would become a
+      // gap when they could still be sent.
+      if (!resumed_[ob.id()].load()) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(1));
+        continue;
+      }
+      // Freshness over completeness: while the link is backed up, a latest channel waits (its newest value
+      // replaces the ones that pile up meanwhile) instead of queueing stale values in the socket.
+      if (ob.kind() == bus::Kind::kLatest &&
+          (inflight_[ob.id()].load() >= kLatestInFlight || backlog() > kLatestBacklogBytes)) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(1));
+        continue;
+      }
       bool sent = false;
       {
         std::lock_guard lock(out_mutex_);  // RESUME (receiver thread) repositions senders
@@ -183,6 +217,7 @@ class Session {
         Msg parsed;
         parse(msg, parsed);
         stats_.records_sent += parsed.data.count;
+        if (ob.kind() == bus::Kind::kLatest) ++inflight_[ob.id()];
         if (!send_message(msg)) return;
         continue;
       }
@@ -191,10 +226,17 @@ class Session {
   }
 
   void receive_loop() {
-    FrameReader reader;
+    FrameReader& reader = reader_;
     std::vector<std::byte> buf(64 * 1024), plain;
     bool have_header = false;
+    bool first = true;
     while (alive_.load()) {
+      if (first && reader.ready() > 0) {  // frames that came with the handshake's last recv()
+        first = false;
+        if (!drain(reader, plain, have_header)) return;
+        continue;
+      }
+      first = false;
       const ssize_t n = ::recv(fd_, buf.data(), buf.size(), 0);
       if (n < 0 && errno == EINTR) continue;
       if (n <= 0) {
@@ -207,20 +249,25 @@ class Session {
         end("refused: " + reader.error());
         return;
       }
-      while (auto frame = reader.pop()) {
-        const ChannelStatus st = ch_.open(*frame, plain);
-        if (st == ChannelStatus::kHeader) {
-          have_header = true;
-          continue;
-        }
-        if (!have_header || (st != ChannelStatus::kOk && st != ChannelStatus::kFinal)) {
-          end("refused a frame: " + std::string(channel_status_name(st)) + (ch_.error().empty() ? "" : ": " + ch_.error()));
-          return;
-        }
-        last_rx_ = bus::monotonic_ns();
-        if (!handle(plain)) return;
-      }
+      if (!drain(reader, plain, have_header)) return;
     }
+  }
+
+  bool drain(FrameReader& reader, std::vector<std::byte>& plain, bool& have_header) {
+    while (auto frame = reader.pop()) {
+      const ChannelStatus st = ch_.open(*frame, plain);
+      if (st == ChannelStatus::kHeader) {
+        have_header = true;
+        continue;
+      }
+      if (!have_header || (st != ChannelStatus::kOk && st != ChannelStatus::kFinal)) {
+        end("refused a frame: " + std::string(channel_status_name(st)) + (ch_.error().empty() ? "" : ": " + ch_.error()));
+        return false;
+      }
+      last_rx_ = bus::monotonic_ns();
+      if (!handle(plain)) return false;
+    }
+    return true;
   }
 
   bool handle(const std::vector<std::byte>& m) {
@@ -257,12 +304,23 @@ class Session {
         }
         stats_.records_received += msg.data.count;
         stats_.newest_remote_t = msg.data.t_ns(msg.data.count - 1);
+        if (msg.data.kind == static_cast<uint8_t>(bus::Kind::kLatest)) {  // the sender's window (kLatestInFlight)
+          std::vector<std::byte> ack;
+          encode_seq(ack, MsgType::kAck, msg.data.channel, it->second->head());
+          return send_message(ack);
+        }
         return true;
       }
       case MsgType::kResume: {
         std::lock_guard lock(out_mutex_);
         for (auto& o : out_) {
-          if (o->id() == msg.channel) o->resume(msg.seq);
+          if (o->id() == msg.channel) {
+            o->resume(msg.seq);
+            resumed_[o->id()] = true;
+            if (o->kind() == bus::Kind::kStream) {
+              say(cfg_, "'%s' resumes at record %llu", o->name().c_str(), static_cast<unsigned long long>(msg.seq));
+            }
+          }
         }
         return true;
       }
@@ -281,8 +339,14 @@ class Session {
         }
         return true;
       }
-      case MsgType::kAck:
+      case MsgType::kAck: {
+        if (msg.channel < inflight_.size()) {
+          int v = inflight_[msg.channel].load();
+          while (v > 0 && !inflight_[msg.channel].compare_exchange_weak(v, v - 1)) {
+          }
+        }
         return true;
+      }
     }
     return true;
   }
@@ -290,12 +354,15 @@ class Session {
   const DaemonConfig& cfg_;
   int fd_;
   SecureChannel ch_;
+  FrameReader reader_;
   std::vector<std::unique_ptr<Outbound>>& out_;
   std::map<uint16_t, std::unique_ptr<Inbound>>& in_;
   Stats& stats_;
   const std::atomic<bool>& stop_;
   std::atomic<bool> alive_{true};
   std::atomic<int64_t> last_rx_{0};
+  std::array<std::atomic<int>, 256> inflight_{};  // per channel id: latest DATA not yet ACKed
+  std::array<std::atomic<bool>, 256> resumed_{};  // per channel id: the peer's RESUME arrived
   std::mutex send_mutex_, out_mutex_, why_mutex_;
   std::string why_;
   std::vector<std::byte> sealed_, msg_main_;
@@ -303,9 +370,8 @@ class Session {
 
 // Handshake on a connected socket; the secure channel, or nullopt with `why`.
 std::optional<SecureChannel> handshake(const DaemonConfig& cfg, int fd, const Psk& psk, const Hello& hello,
-                                       std::string& why, Stats& stats) {
+                                       std::string& why, Stats& stats, FrameReader& reader) {
   Handshake hs(cfg.server ? Role::kServer : Role::kClient, psk, hello);
-  FrameReader reader(kMaxHelloBytes);
   std::vector<std::byte> buf(64 * 1024);
   const int64_t deadline = bus::monotonic_ns() + ns_of(cfg.handshake_timeout_s);
   auto flush = [&] {
@@ -510,7 +576,8 @@ int run_daemon(const DaemonConfig& cfg, const std::atomic<bool>& stop) {
       }
     }
     std::string why;
-    auto channel = handshake(cfg, fd, psk, hello, why, stats);
+    FrameReader reader;  // kMaxFrame: a HELLO (<= kMaxHelloBytes) fits, and so does every later frame
+    auto channel = handshake(cfg, fd, psk, hello, why, stats, reader);
     if (!channel) {
       say_once("session refused: " + why);
       {
@@ -530,7 +597,7 @@ int run_daemon(const DaemonConfig& cfg, const std::atomic<bool>& stop) {
     connected = true;
     say(cfg, "connected (session %llu)", static_cast<unsigned long long>(sessions));
     last_said.clear();
-    Session s(cfg, fd, std::move(*channel), out, in, stats, stop);
+    Session s(cfg, fd, std::move(*channel), std::move(reader), out, in, stats, stop);
     why = s.run();
     connected = false;
     ::close(fd);

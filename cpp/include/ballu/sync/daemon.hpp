@@ -6,7 +6,8 @@
 // channel fails the handshake naming the channel and field.
 //
 // A session: TCP (TCP_NODELAY), the handshake, each side's secretstream header, then RESUME for every channel
-// this side receives (its head + 1: a stream resumes exactly where it stopped, mirror.hpp), then:
+// this side receives (its head + 1: a stream resumes exactly where it stopped, mirror.hpp; a sender sends
+// nothing on a channel before its RESUME), then:
 //   - one sender thread per sent channel: waits on its bus channel, turns what is new into DATA messages;
 //   - one receiver thread: frames → open → messages; DATA into the bus (Writer::write_at), RESUME repositions a
 //     sender, PING is answered with PONG, PONG gives the round trip and the clock offset;
