@@ -3,7 +3,7 @@
 # which sends the sensors and the state to the workstation and receives the knee commands. The other half is
 # config/hil-offboard-workstation.yaml (the controller and the logger); both run here, over loopback:
 #
-#   ballu-rt sync keygen                                          # once: the link's key
+#   ballu-rt sync keygen --out ~/.config/ballu-rt/sync.key         # once: the link's key
 #   ballu-rt up config/hil-offboard-robot.yaml --duration 30 &     # namespace hil_robot
 #   ballu-rt up config/hil-offboard-workstation.yaml --duration 30 # namespace hil_ws
 #
@@ -18,8 +18,7 @@ defaults:
 processes:
   sync:
     module: ballu_rt.nodes.syncd
-    args: [--listen, "127.0.0.1:7447", --send, "imu,tof,joint_enc,servo_cmd,sensor_health,state,sim_truth,sim_info",
-           --recv, knee_cmd]
+    args: [--from, "{config_dir}/hil-offboard-robot.yaml"]   # the sync: section below
     reads: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info]
     writes: [knee_cmd, link]
   sensor_poller:
@@ -41,3 +40,12 @@ processes:
     reads: [servo_cmd]
     writes: [clock, hil_sensors, sim_truth, state, sim_forces, sim_qpos, sim_info]
     required: true
+
+# What the sync daemon mirrors (ballu_rt.sync.config; the robot's half and the workstation's list the same).
+sync:
+  role: robot
+  listen: 127.0.0.1:7447
+  key_file: ~/.config/ballu-rt/sync.key   # `ballu-rt sync keygen --out ~/.config/ballu-rt/sync.key`
+  up: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info]
+  down: [knee_cmd]
+  heartbeat_s: 0.1

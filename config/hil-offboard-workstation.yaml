@@ -12,8 +12,7 @@ external_writers: [teleop]
 processes:
   sync:
     module: ballu_rt.nodes.syncd
-    args: [--connect, "127.0.0.1:7447", --send, knee_cmd,
-           --recv, "imu,tof,joint_enc,servo_cmd,sensor_health,state,sim_truth,sim_info"]
+    args: [--from, "{config_dir}/hil-offboard-workstation.yaml"]   # the sync: section below
     reads: [knee_cmd]
     writes: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info, link]
   logger:
@@ -31,3 +30,12 @@ processes:
 after_stop:
   - module: ballu_rt.cli
     args: [log, plot, "{run_dir}/log", --out, "{run_dir}/plots"]
+
+# What the sync daemon mirrors (ballu_rt.sync.config; the robot's half and the workstation's list the same).
+sync:
+  role: workstation
+  connect: 127.0.0.1:7447
+  key_file: ~/.config/ballu-rt/sync.key   # `ballu-rt sync keygen --out ~/.config/ballu-rt/sync.key`
+  up: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info]
+  down: [knee_cmd]
+  heartbeat_s: 0.1
