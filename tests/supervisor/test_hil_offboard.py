@@ -1,7 +1,7 @@
 """The off-board architecture end to end, here (config/hil-offboard-*.yaml): the simulated robot with its
-on-board drivers in one namespace, the controller and the logger in another, ballu-syncd between them through
-a proxy at 5 ± 3 ms one way. The robot walks with the controller on the workstation's side of the link, and the
-workstation's log holds every robot sensor record."""
+on-board drivers in one namespace, the controller and the logger in another, ballu-syncd between them
+through a proxy at 5 ± 3 ms one way. The robot walks with the controller on the workstation's side of the
+link, and the workstation's log holds every robot sensor record."""
 
 from __future__ import annotations
 
