@@ -60,7 +60,7 @@ TEST(fuzzed_messages_get_a_status) {
                    std::byte{static_cast<unsigned char>(rng())});
           break;
         case 3:  // a length or count field set to an extreme
-          if (m.size() >= 19) {
+          if (m.size() >= 20) {  // count at 12..15, record_size at 16..19
             const uint32_t extreme = (rng() % 2) ? 0xFFFFFFFFu : 0u;
             std::memcpy(m.data() + 12 + 4 * (rng() % 2), &extreme, 4);
           }
