@@ -23,6 +23,31 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--peers", default=None, help="comma-separated subset of peers (substring of their names)")
     add_quiet(p)
     p.set_defaults(func=_bus)
+    s = sub.add_parser("sync", help="sync link latency, throughput, CPU vs raw TCP, ZeroMQ, Zenoh",
+                       description="One-way latency (64 B, 4 KiB) through two ballu-syncd over loopback and "
+                                   "through the fault proxy at 5 ± 3 ms, stream throughput, CPU per 1k "
+                                   "records/s; raw TCP, ZeroMQ and Zenoh side by side in the same run.")
+    add_out(s, "the results to FILE (JSON), e.g. benchmarks/results/sync.json (required)", kind="FILE",
+            old=("--json",))
+    s.add_argument("--quick", action="store_true", help="fewer samples: a smoke run (about 30 s)")
+    add_quiet(s)
+    s.set_defaults(func=_sync)
+
+
+def _sync(args: argparse.Namespace) -> int:
+    from ballu_rt.config.paths import checkout_dir
+
+    if args.out is None:
+        raise BalluError("ballu-rt bench sync needs --out FILE, e.g. --out benchmarks/results/sync.json")
+    script = checkout_dir("benchmarks", "`ballu-rt bench`") / "sync" / "run.py"
+    if not script.is_file():
+        raise BalluError(f"{script} not found: the benchmarks need a source checkout of ballu-rt")
+    cmd = [sys.executable, str(script), "--out", str(args.out)]
+    if args.quick:
+        cmd.append("--quick")
+    if args.quiet:
+        cmd.append("--quiet")
+    return subprocess.call(cmd)
 
 
 def _bus(args: argparse.Namespace) -> int:
