@@ -135,43 +135,18 @@ bool Ism330dhcx::init(int64_t now_ns) {
   }
   unsigned extra = 0;
   const char* why = probe(extra);
-  health_.retries += extra;
-  if (why) {
-    ++health_.errors;
-    health_.state = HealthState::kFailed;
-    health_.last_error = why;
-    reprobe_in_ = Health::kReprobeEvery - 1;
-    return false;
-  }
-  health_.state = HealthState::kOk;
-  health_.consecutive_errors = 0;
+  if (!reprobe_.after_init(health_, why, extra)) return false;
   last_data_ns_ = now_ns;
-  reprobe_in_ = 0;
   return true;
 }
 
-void Ism330dhcx::fail(const char* why, unsigned extra_attempts) noexcept {
-  health_.bad(why, extra_attempts);
-  if (health_.state == HealthState::kFailed) reprobe_in_ = 0;  // re-verify the chip before the next read
-}
+void Ism330dhcx::fail(const char* why, unsigned extra_attempts) noexcept { reprobe_.on_error(health_, why, extra_attempts); }
 
 ReadResult Ism330dhcx::failed_read(int64_t now_ns) {
-  if (reprobe_in_ > 0) {  // no I/O: a failed chip is probed every kReprobeEvery-th read only
-    --reprobe_in_;
-    return ReadResult::kError;
-  }
+  if (!reprobe_.due()) return ReadResult::kError;
   unsigned extra = 0;
   const char* why = config_error_.empty() ? probe(extra) : "invalid config (see config_error())";
-  if (why) {
-    health_.bad(why, extra);
-    reprobe_in_ = Health::kReprobeEvery - 1;
-    return ReadResult::kError;
-  }
-  ++health_.reads;
-  ++health_.reinits;
-  health_.retries += extra;
-  health_.state = HealthState::kOk;
-  health_.consecutive_errors = 0;
+  if (!reprobe_.after_reprobe(health_, why, extra)) return ReadResult::kError;
   last_data_ns_ = now_ns;
   return ReadResult::kNotReady;  // just configured: the first sample comes one ODR period later
 }

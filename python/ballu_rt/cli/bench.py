@@ -34,12 +34,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s.set_defaults(func=_sync)
 
 
-def _sync(args: argparse.Namespace) -> int:
+def _run_script(name: str, args: argparse.Namespace, extra: list[str]) -> int:
+    """Run benchmarks/<name>/run.py of the checkout with --out and the shared options."""
     from ballu_rt.config.paths import checkout_dir
 
     if args.out is None:
-        raise BalluError("ballu-rt bench sync needs --out FILE, e.g. --out benchmarks/results/sync.json")
-    script = checkout_dir("benchmarks", "`ballu-rt bench`") / "sync" / "run.py"
+        raise BalluError(f"ballu-rt bench {name} needs --out FILE, e.g. --out benchmarks/results/{name}.json")
+    script = checkout_dir("benchmarks", "`ballu-rt bench`") / name / "run.py"
     if not script.is_file():
         raise BalluError(f"{script} not found: the benchmarks need a source checkout of ballu-rt")
     cmd = [sys.executable, str(script), "--out", str(args.out)]
@@ -47,22 +48,12 @@ def _sync(args: argparse.Namespace) -> int:
         cmd.append("--quick")
     if args.quiet:
         cmd.append("--quiet")
-    return subprocess.call(cmd)
+    return subprocess.call(cmd + extra)
+
+
+def _sync(args: argparse.Namespace) -> int:
+    return _run_script("sync", args, [])
 
 
 def _bus(args: argparse.Namespace) -> int:
-    from ballu_rt.config.paths import checkout_dir
-
-    if args.out is None:
-        raise BalluError("ballu-rt bench bus needs --out FILE, e.g. --out benchmarks/results/bus.json")
-    script = checkout_dir("benchmarks", "`ballu-rt bench`") / "bus" / "run.py"
-    if not script.is_file():
-        raise BalluError(f"{script} not found: the benchmarks need a source checkout of ballu-rt")
-    cmd = [sys.executable, str(script), "--out", str(args.out)]
-    if args.quick:
-        cmd.append("--quick")
-    if args.quiet:
-        cmd.append("--quiet")
-    if args.peers:
-        cmd += ["--peers", args.peers]
-    return subprocess.call(cmd)
+    return _run_script("bus", args, ["--peers", args.peers] if args.peers else [])

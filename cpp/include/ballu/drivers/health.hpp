@@ -56,3 +56,57 @@ struct Health {
 };
 
 }  // namespace ballu::drivers
+
+namespace ballu::drivers {
+
+// The failed-chip rule of driver.hpp, written once for the drivers that probe a chip (ID check, then the init
+// sequence): what a probe's outcome does to the health, and when a failed chip's next probe is due. `why` is
+// the probe's failure (nullptr: it passed), `extra` its retries.
+class Reprobe {
+ public:
+  // After init's probe: true when the chip is ok.
+  bool after_init(Health& h, const char* why, unsigned extra) noexcept {
+    h.retries += extra;
+    if (why) {
+      ++h.errors;
+      h.state = HealthState::kFailed;
+      h.last_error = why;
+      reprobe_in_ = Health::kReprobeEvery - 1;
+      return false;
+    }
+    h.state = HealthState::kOk;
+    h.consecutive_errors = 0;
+    reprobe_in_ = 0;
+    return true;
+  }
+  // A failed chip's read: whether to probe now (else no I/O: every kReprobeEvery-th read only).
+  bool due() noexcept {
+    if (reprobe_in_ == 0) return true;
+    --reprobe_in_;
+    return false;
+  }
+  // After a failed chip's probe: true when it is ok again (a re-init).
+  bool after_reprobe(Health& h, const char* why, unsigned extra) noexcept {
+    if (why) {
+      h.bad(why, extra);
+      reprobe_in_ = Health::kReprobeEvery - 1;
+      return false;
+    }
+    ++h.reads;
+    ++h.reinits;
+    h.retries += extra;
+    h.state = HealthState::kOk;
+    h.consecutive_errors = 0;
+    return true;
+  }
+  // A failed read of a working chip; once it makes the chip failed, the ID is re-verified at the next read.
+  void on_error(Health& h, const char* why, unsigned extra) noexcept {
+    h.bad(why, extra);
+    if (h.state == HealthState::kFailed) reprobe_in_ = 0;
+  }
+
+ private:
+  unsigned reprobe_in_ = 0;  // failed: reads until the next probe
+};
+
+}  // namespace ballu::drivers

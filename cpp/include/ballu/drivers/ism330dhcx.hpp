@@ -92,7 +92,7 @@ class Ism330dhcx {
   double gyro_scale_ = 0;   // rad/s per LSB
   int64_t stale_ns_ = kStaleMinNs;
   int64_t last_data_ns_ = 0;
-  unsigned reprobe_in_ = 0;  // failed: reads until the next re-probe
+  Reprobe reprobe_;  // the failed-chip rule (health.hpp)
   hw::I2cStatus last_io_ = hw::I2cStatus::kOk;
 };
 

@@ -95,7 +95,7 @@ class Vl53l0x {
   uint8_t stop_variable_ = 0;
   int64_t timeout_ns_ = 0;
   int64_t last_result_ns_ = 0;
-  unsigned reprobe_in_ = 0;
+  Reprobe reprobe_;  // the failed-chip rule (health.hpp)
   hw::I2cStatus last_io_ = hw::I2cStatus::kOk;
 };
 
