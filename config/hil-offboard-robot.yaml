@@ -18,7 +18,7 @@ defaults:
 processes:
   sync:
     module: ballu_rt.nodes.syncd
-    args: [--from, "{config_dir}/hil-offboard-robot.yaml"]   # the sync: section below
+    args: [--from, "{launch_file}"]   # the sync: section below
     reads: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info]
     writes: [knee_cmd, link]
   sensor_poller:

@@ -12,7 +12,7 @@ external_writers: [teleop]
 processes:
   sync:
     module: ballu_rt.nodes.syncd
-    args: [--from, "{config_dir}/hil-offboard-workstation.yaml"]   # the sync: section below
+    args: [--from, "{launch_file}"]   # the sync: section below
     reads: [knee_cmd]
     writes: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info, link]
   logger:

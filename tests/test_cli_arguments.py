@@ -210,6 +210,8 @@ CONCEPTS: dict[str, tuple[tuple[str, ...], str, Any, str]] = {
     "seeds": (("--seeds",), "seeds", "seed_list", cli_options.HELP["seeds"]),
     "quiet": (("-q", "--quiet"), "quiet", None, cli_options.HELP["quiet"]),
     "version": (("--version",), "version", None, "show program's version number"),
+    "host": (("--host",), "host", None, cli_options.HELP["host"]),
+    "key": (("--key",), "key", Path, cli_options.HELP["key"]),
 }
 #: Spellings of these concepts that are no more (each still parses, hidden, with a deprecation note).
 OLD = {"-b", "--bus", "--override", "--duration-s", "--starts", "--run-dir", "--plot", "--speed-m-per-s",
@@ -217,8 +219,8 @@ OLD = {"-b", "--bus", "--override", "--duration-s", "--starts", "--run-dir", "--
 
 #: Which shared options each command has: a command that works on a robot has --robot (and --set when it
 #: builds one), one that writes files has --out, one that runs for a while --duration, ... and every one -q.
-N, R, S, D, T, OUT, SD, SDS, Q, V = ("namespace", "robot", "set", "duration", "settle", "out", "seed",
-                                     "seeds", "quiet", "version")
+N, R, S, D, T, OUT, SD, SDS, Q, V, H, K = ("namespace", "robot", "set", "duration", "settle", "out", "seed",
+                                           "seeds", "quiet", "version", "host", "key")
 EXPECTED: dict[str, set[str]] = {
     "ballu-rt": {V},
     "ballu-rt bench bus": {OUT, Q}, "ballu-rt bench sync": {OUT, Q},
@@ -234,8 +236,9 @@ EXPECTED: dict[str, set[str]] = {
     "ballu-rt sim walk": {D, T, OUT, R, SD, S, Q}, "ballu-rt sim sweep": {R, OUT, SDS, D, T, S, Q},
     "ballu-rt sim xml": {R, S, OUT, Q},
     "ballu-rt sync keygen": {OUT, Q}, "ballu-rt sync check-key": {Q}, "ballu-rt sync config": {N, OUT, Q},
-    "ballu-rt up": {N, OUT, D, Q}, "ballu-rt status": {N, Q}, "ballu-rt stop": {N, Q},
-    "ballu-rt restart": {N, Q}, "ballu-rt logs": {N, Q},
+    "ballu-rt up": {N, OUT, D, Q, H, K}, "ballu-rt status": {N, Q, H, K}, "ballu-rt stop": {N, Q, H, K},
+    "ballu-rt restart": {N, Q, H, K}, "ballu-rt logs": {N, Q, H, K},
+    "ballu-rt agent": {OUT, Q, K}, "ballu-rt attach": {N, OUT, D, Q, K},
     "ControllerNode": {N, Q, V, R}, "LoggerNode": {N, Q, V, OUT}, "SimBridgeNode": {N, Q, V, R, SD, S, D},
     "TeleopNode": {N, Q, V},
     "benchmarks/bus/run.py": {OUT, Q}, "benchmarks/sim/bench_sim.py": {OUT, D, Q},

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ballu_rt.config.cli_options import add_duration, add_namespace, add_out, add_quiet
+from ballu_rt.config.cli_options import add_duration, add_host, add_namespace, add_out, add_quiet
 from ballu_rt.config.cli_types import non_negative_int, positive_float
 from ballu_rt.errors import BalluError
 
@@ -25,14 +25,21 @@ def register(sub: argparse._SubParsersAction) -> None:
             old=("--run-dir",))
     add_duration(p, None, "stop after this much of the launch file's clock (simulated time for clock: sim)",
                  default_text="default: run until stopped", old=())
+    p.add_argument("--config-dir", metavar="DIR", type=Path,
+                   help="the folder the launch file's relative paths (channels, ...) and {config_dir} refer "
+                        "to "
+                        "(default: the file's own; the robot's agent runs a file sent from a workstation "
+                        "against the robot's configuration folder)")
     p.add_argument("--check", action="store_true", help="only validate the launch file and print the plan")
     p.add_argument("--no-progress", action="store_true", help="no progress bar for --duration")
     p.add_argument("--no-after-stop", action="store_true", help="skip the launch file's after_stop commands")
+    add_host(p, "; the file is sent, checked against the robot's files and started there in the background")
     add_quiet(p)
     p.set_defaults(func=_up)
 
     def with_namespace(parser: argparse.ArgumentParser) -> None:
         add_namespace(parser, "$BALLU_BUS, else the only supervisor running")
+        add_host(parser)
         add_quiet(parser)
 
     p = sub.add_parser("status", help="processes of a running supervisor: pid, state, restarts, loop timing")
@@ -72,9 +79,12 @@ def _setup_logging(quiet: bool) -> None:
 
 def _up(args: argparse.Namespace) -> int:
     from ballu_rt.config.paths import resolve_config_path
+
+    if args.host:
+        return _remote_up(args)
     from ballu_rt.supervisor.config import load_launch
 
-    cfg = load_launch(resolve_config_path(args.config, ".yaml", "launch file"))
+    cfg = load_launch(resolve_config_path(args.config, ".yaml", "launch file"), args.config_dir)
     namespace = args.namespace or cfg.namespace
     if args.check:
         return _check_launch(cfg, namespace, args.duration)
@@ -121,45 +131,9 @@ def _check_launch(cfg: Any, namespace: str, duration_s: float | None) -> int:
 
 
 def _client(namespace: str | None) -> Any:
-    """A client of the supervisor of ``namespace`` (None: the only one running), looked for in every
-    folder of ``paths.search_dirs()`` (the first folder that has a live one wins)."""
-    import os
+    from ballu_rt.supervisor.control_socket import connect_supervisor
 
-    from ballu_rt.supervisor import paths
-    from ballu_rt.supervisor.control_socket import (
-        ControlClient,
-        PermissionDenied,
-        SupervisorNotRunning,
-        group_hint,
-    )
-
-    dirs = paths.search_dirs()
-    live: dict[str, Path] = {}
-    denied: list[str] = []
-    need = os.X_OK if namespace else os.R_OK | os.X_OK  # to reach a socket by name; to list the folder
-    for d in dirs:
-        if d.exists() and not os.access(d, need):
-            denied.append(f"{d}: permission denied{group_hint(d)}")
-            continue
-        for sock in [d / f"{namespace}.sock"] if namespace else sorted(d.glob("*.sock")):
-            if sock.stem in live:
-                continue
-            try:
-                ControlClient(sock, timeout_s=1.0).close()
-                live[sock.stem] = sock
-            except SupervisorNotRunning:
-                continue
-            except PermissionDenied as err:
-                denied.append(str(err))
-    looked = ", ".join(str(d) for d in dirs)
-    if not live:
-        what = f"of namespace '{namespace}' " if namespace else ""
-        reason = f"; {'; '.join(denied)}" if denied else ""
-        raise SupervisorNotRunning(f"no supervisor {what}is running (looked in {looked}{reason})")
-    if len(live) > 1:
-        raise BalluError(f"several supervisors are running ({', '.join(live)}): "
-                         "choose one with -n NAMESPACE")
-    return ControlClient(next(iter(live.values())))
+    return connect_supervisor(namespace)
 
 
 def _check(reply: dict[str, Any]) -> dict[str, Any]:
@@ -237,6 +211,9 @@ def format_link(link: dict[str, Any]) -> str:
 def _status(args: argparse.Namespace) -> int:
     import json
 
+    if args.host:
+        return _remote_status(args)
+
     with _client(args.namespace) as client:
         st = _check(client.request("status"))
     link = link_status(st["namespace"])
@@ -248,6 +225,8 @@ def _status(args: argparse.Namespace) -> int:
 
 
 def _stop(args: argparse.Namespace) -> int:
+    if args.host:
+        return _remote_stop(args)
     with _client(args.namespace) as client:
         st = _check(client.request("status"))
         _check(client.request("stop"))
@@ -261,6 +240,11 @@ def _stop(args: argparse.Namespace) -> int:
 
 
 def _restart(args: argparse.Namespace) -> int:
+    if args.host:
+        with _agent(args) as robot:
+            _check(robot.forward("restart", args.namespace, name=args.name)[0])
+        print(f"restarting {args.name} on {args.host}")
+        return 0
     with _client(args.namespace) as client:
         _check(client.request("restart", name=args.name))
     print(f"restarting {args.name}")
@@ -269,6 +253,9 @@ def _restart(args: argparse.Namespace) -> int:
 
 def _logs(args: argparse.Namespace) -> int:
     from ballu_rt.supervisor.control_socket import SupervisorNotRunning
+
+    if args.host:
+        return _remote_logs(args)
 
     with _client(args.namespace) as client:
         path = Path(_check(client.request("logs", name=args.name))["path"])
@@ -304,3 +291,96 @@ def _wait_open(path: Path) -> Any:
     while not path.exists():
         time.sleep(0.1)
     return open(path, "rb")
+
+
+# --- the same commands on the robot, through the sync link to its agent (ballu_rt.supervisor.remote) -------
+def _agent(args: argparse.Namespace) -> Any:
+    from ballu_rt.supervisor.remote import AgentClient
+
+    return AgentClient.connect(args.host, args.key)
+
+
+def _remote_status(args: argparse.Namespace) -> int:
+    import json
+
+    with _agent(args) as robot:
+        st = _check(robot.forward("status", args.namespace)[0])
+    if args.json:
+        print(json.dumps({**st, "host": args.host}, indent=2))
+    else:
+        print(f"on {args.host}: " + format_status(st))
+    return 0
+
+
+def _remote_stop(args: argparse.Namespace) -> int:
+    with _agent(args) as robot:
+        replies = robot.forward("stop", args.namespace, replies=2, timeout_s=args.timeout)
+    for reply in replies:
+        _check(reply)
+    print(f"stopped namespace {replies[0].get('namespace', args.namespace or '?')} on {args.host}"
+          if "namespace" in replies[0] else f"stopped the supervisor on {args.host}")
+    return 0
+
+
+def _remote_up(args: argparse.Namespace) -> int:
+    from ballu_rt.config.paths import resolve_config_path
+
+    if args.out is not None or args.config_dir is not None:
+        raise BalluError("--out and --config-dir are the robot's with --host: its agent chooses the run "
+                         "folder and checks the file against its own configuration folder")
+    path = resolve_config_path(args.config, ".yaml", "launch file")
+    with _agent(args) as robot:
+        reply = robot.request("up", timeout_s=300.0 if args.check else 90.0, name=path.name,
+                              text=path.read_text(), namespace=args.namespace, duration_s=args.duration,
+                              check=args.check)
+    if args.check:
+        sys.stdout.write(reply.get("output", ""))
+        if not reply.get("ok"):
+            print(f"ballu-rt: error: {args.host}: the launch file does not pass the robot's check",
+                  file=sys.stderr)
+            return 2
+        return 0
+    _check(reply)
+    if not args.quiet:
+        print(f"started {path.name} on {args.host}: namespace {reply['namespace']} (supervisor pid "
+              f"{reply['pid']}), run dir {reply['run_dir']} there\n"
+              f"  ballu-rt status --host {args.host} -n {reply['namespace']}    # watch it\n"
+              f"  ballu-rt stop --host {args.host} -n {reply['namespace']}      # stop it")
+    return 0
+
+
+def _remote_logs(args: argparse.Namespace) -> int:
+    """The process's output file on the robot, read in chunks through the agent (``log_read``); ``-f``
+    polls until the robot's supervisor is gone."""
+    import base64
+
+    from ballu_rt.supervisor.remote import RemoteError
+
+    def read(robot: Any, offset: int) -> dict[str, Any]:
+        return robot.request("log_read", namespace=args.namespace, name=args.name, offset=offset,
+                             max_bytes=256 * 1024)
+
+    with _agent(args) as robot:
+        reply = _check(read(robot, -256 * 1024 if args.tail else 0))
+        data = base64.b64decode(reply["data_b64"])
+        if args.tail:
+            data = b"\n".join(data.split(b"\n")[-args.tail - 1:])
+        while True:
+            sys.stdout.buffer.write(data)
+            sys.stdout.flush()
+            offset = reply["offset"]
+            if not args.follow and (not data or offset >= reply["size"]):
+                return 0
+            if not data:
+                time.sleep(0.3)
+            try:
+                reply = read(robot, offset)
+            except RemoteError:
+                if args.follow:
+                    return 0  # the link is gone: say so? the error is the last word
+                raise
+            if not reply.get("ok"):
+                if args.follow:
+                    return 0  # the supervisor is gone: the end of its output
+                _check(reply)
+            data = base64.b64decode(reply["data_b64"])

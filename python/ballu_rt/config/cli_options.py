@@ -23,13 +23,14 @@ import argparse
 import os
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 from ballu_rt.config.cli_types import non_negative_float, positive_float, seed
 
-__all__ = ["NOMINAL", "add_duration", "add_namespace", "add_out", "add_quiet", "add_robot", "add_seed",
-           "add_seeds", "add_set", "add_settle", "add_version", "deprecated", "deprecated_positional",
-           "key_value", "note", "seed_list", "version"]
+__all__ = ["NOMINAL", "add_duration", "add_host", "add_key", "add_namespace", "add_out", "add_quiet",
+           "add_robot", "add_seed", "add_seeds", "add_set", "add_settle", "add_version", "deprecated",
+           "deprecated_positional", "key_value", "note", "seed_list", "version"]
 
 NAMESPACE_ENV = "BALLU_BUS"
 NOMINAL = "nominal"
@@ -46,6 +47,8 @@ HELP = {
     "seed": "random seed, an integer >= 0",
     "seeds": "comma-separated seeds",
     "quiet": "no progress bars; only warnings and errors on the terminal",
+    "host": "the robot, HOST[:PORT]: through the sync link to its agent (`ballu-rt agent`, port ",
+    "key": "the sync link's pre-shared key file (default: ",
 }
 
 
@@ -161,6 +164,24 @@ def add_namespace(parser: argparse.ArgumentParser, default: str = "$BALLU_BUS", 
                               help=f"{HELP['namespace']}{default})")
     deprecated(parser, act, "-b", "--bus")
     return act
+
+
+def add_host(parser: argparse.ArgumentParser, what: str = "") -> argparse.Action:
+    """``--host ROBOT[:PORT]`` and ``--key FILE``: run the command on the robot, through the sync link to
+    its agent (``ballu_rt.supervisor.remote``), authenticated with the link's key."""
+    from ballu_rt.sync import AGENT_PORT
+
+    act = parser.add_argument("--host", metavar="ROBOT[:PORT]",
+                              help=f"{HELP['host']}{AGENT_PORT}){what}")
+    add_key(parser)
+    return act
+
+
+def add_key(parser: argparse.ArgumentParser) -> argparse.Action:
+    """``--key FILE``: the sync link's pre-shared key (``ballu_rt.sync.keys.default_key_path``)."""
+    return parser.add_argument("--key", metavar="FILE", type=Path,
+                               help=f"{HELP['key']}$BALLU_CONFIG_DIR/sync.key; as root "
+                                    "/etc/ballu-rt/sync.key; else ~/.config/ballu-rt/sync.key)")
 
 
 def add_robot(parser: argparse.ArgumentParser, default: str | None, *, what: str = "") -> argparse.Action:

@@ -47,6 +47,7 @@ from typing import Any
 
 from ballu_rt.config import LocatedDict, LocatedList, load_yaml
 from ballu_rt.errors import ConfigError
+from ballu_rt.supervisor.control_socket import AGENT_SOCKET_STEM
 from ballu_rt.supervisor.restart_policy import Policy, RestartPolicy
 from ballu_rt.sync.config import SyncConfig, parse_sync
 
@@ -55,7 +56,7 @@ EVENTS_CHANNEL = "events"   # written by the supervisor unless a process or an o
 SUPERVISOR = "<supervisor>"
 CLOCKS = ("wall", "sim")
 # Placeholders allowed in args, command and env values; filled in when the run starts.
-PLACEHOLDERS = frozenset({"run_dir", "namespace", "config_dir", "python", "name"})
+PLACEHOLDERS = frozenset({"run_dir", "namespace", "config_dir", "launch_file", "python", "name"})
 
 TOP_KEYS = frozenset({"namespace", "channels", "clock", "run_dir", "stop_timeout_s", "stall_timeout_s",
                       "external_writers", "defaults", "processes", "after_stop", "description", "sync"})
@@ -147,6 +148,14 @@ class LaunchConfig:
     after_stop: tuple[AfterStop, ...]
     supervisor_writes_events: bool = False
     sync: SyncConfig | None = None      # the sync daemon's channels and link (ballu_rt.sync.config)
+    config_dir: Path | None = None      # what relative paths and {config_dir} mean; None: path's folder
+
+    @property
+    def base_dir(self) -> Path:
+        """The folder the file's relative paths (channels, a sync key) and ``{config_dir}`` refer to: the
+        launch file's own, or the one given to ``load_launch`` (a file sent to the robot's agent is checked
+        and run against the robot's configuration folder)."""
+        return self.config_dir if self.config_dir is not None else self.path.parent
 
     def process(self, name: str) -> ProcessSpec:
         for p in self.processes:
@@ -492,9 +501,16 @@ def _stall_timeout(doc: LocatedDict, clock: str) -> float | None:
     return _positive(doc, "stall_timeout_s", DEFAULT_STALL_TIMEOUT_S)
 
 
-def load_launch(path: str | Path) -> LaunchConfig:
-    """Parse and validate a launch file; raises ConfigError (file, line, key) on the first mistake."""
+def load_launch(path: str | Path, config_dir: str | Path | None = None) -> LaunchConfig:
+    """Parse and validate a launch file; raises ConfigError (file, line, key) on the first mistake.
+
+    ``config_dir``: the folder its relative paths and ``{config_dir}`` refer to, instead of the file's own
+    (``ballu-rt up FILE --config-dir DIR``; the robot's agent runs a launch file sent from a workstation
+    against the robot's configuration folder this way)."""
     path = Path(path)
+    given_dir = None if config_dir is None else Path(config_dir).resolve()
+    if given_dir is not None and not given_dir.is_dir():
+        raise ConfigError(f"the configuration folder {given_dir} does not exist", path=str(path))
     doc = load_yaml(path)
     if not isinstance(doc, LocatedDict):
         raise ConfigError("a launch file is a mapping (namespace, channels, processes, ...)", path=str(path),
@@ -503,12 +519,15 @@ def load_launch(path: str | Path) -> LaunchConfig:
     namespace = doc.get_typed("namespace", str)
     if not NAME_RE.match(namespace):
         raise doc.error("namespace", f"namespace {namespace!r} must match {NAME_RE.pattern}")
+    if namespace == AGENT_SOCKET_STEM:
+        raise doc.error("namespace", f"namespace {namespace!r} is reserved: the robot's agent listens on "
+                                     f"<runtime dir>/{AGENT_SOCKET_STEM}.sock")
     longest = _core_limit("MAX_NAMESPACE_LENGTH")
     if len(namespace) > longest:
         raise doc.error("namespace", f"a namespace is at most {longest} characters (it names the bus "
                                      f"segment), got {len(namespace)}")
     _text(doc, "description", None, empty=True)
-    config_dir = path.resolve().parent
+    config_dir = given_dir if given_dir is not None else path.resolve().parent
     channels_path = None
     channels: set[str] | None = None
     table = None
@@ -630,4 +649,5 @@ def load_launch(path: str | Path) -> LaunchConfig:
         stop_timeout_s=_positive(doc, "stop_timeout_s", max(p.stop_timeout_s for p in specs.values())),
         stall_timeout_s=_stall_timeout(doc, clock), external_writers=external,
         processes=tuple(_start_order(procs, specs)), after_stop=tuple(after_stop),
-        supervisor_writes_events=writer_of.get(EVENTS_CHANNEL) == SUPERVISOR, sync=sync)
+        supervisor_writes_events=writer_of.get(EVENTS_CHANNEL) == SUPERVISOR, sync=sync,
+        config_dir=given_dir)

@@ -28,6 +28,8 @@ from typing import Any
 from ballu_rt.errors import BalluError
 
 MAX_REQUEST_BYTES = 64 * 1024
+#: The robot's agent (ballu_rt.supervisor.agent) listens on ``<runtime dir>/agent.sock``: not a supervisor.
+AGENT_SOCKET_STEM = "agent"
 
 Handler = Callable[[dict[str, Any], "Connection"], dict[str, Any] | None]
 
@@ -200,3 +202,46 @@ class ControlClient:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def live_supervisors(namespace: str | None = None) -> tuple[dict[str, Path], list[str]]:
+    """The supervisors running on this machine: namespace -> control socket, looked for in every folder of
+    ``paths.search_dirs()`` (the first folder that has a live one wins), and why some could not be used
+    (permission denied, with the fix). ``namespace``: only that one."""
+    from ballu_rt.supervisor import paths
+
+    live: dict[str, Path] = {}
+    denied: list[str] = []
+    need = os.X_OK if namespace else os.R_OK | os.X_OK  # to reach a socket by name; to list the folder
+    for d in paths.search_dirs():
+        if d.exists() and not os.access(d, need):
+            denied.append(f"{d}: permission denied{group_hint(d)}")
+            continue
+        for sock in [d / f"{namespace}.sock"] if namespace else sorted(d.glob("*.sock")):
+            if sock.stem in live or sock.stem == AGENT_SOCKET_STEM:
+                continue
+            try:
+                ControlClient(sock, timeout_s=1.0).close()
+                live[sock.stem] = sock
+            except SupervisorNotRunning:
+                continue
+            except PermissionDenied as err:
+                denied.append(str(err))
+    return live, denied
+
+
+def connect_supervisor(namespace: str | None) -> ControlClient:
+    """A client of the supervisor of ``namespace`` (None: the only one running); SupervisorNotRunning saying
+    where it looked, or a BalluError when several run and none was named."""
+    from ballu_rt.supervisor import paths
+
+    live, denied = live_supervisors(namespace)
+    looked = ", ".join(str(d) for d in paths.search_dirs())
+    if not live:
+        what = f"of namespace '{namespace}' " if namespace else ""
+        reason = f"; {'; '.join(denied)}" if denied else ""
+        raise SupervisorNotRunning(f"no supervisor {what}is running (looked in {looked}{reason})")
+    if len(live) > 1:
+        raise BalluError(f"several supervisors are running ({', '.join(live)}): "
+                         "choose one with -n NAMESPACE")
+    return ControlClient(next(iter(live.values())))

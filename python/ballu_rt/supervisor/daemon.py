@@ -163,7 +163,8 @@ def make_run_dir(cfg: LaunchConfig, run_dir: str | Path | None) -> Path:
 
 def placeholders(cfg: LaunchConfig, namespace: str, run_dir: Path, name: str) -> dict[str, str]:
     """The values of the launch file's ``{placeholders}`` for one process."""
-    return {"run_dir": str(run_dir), "namespace": namespace, "config_dir": str(cfg.path.parent),
+    return {"run_dir": str(run_dir), "namespace": namespace, "config_dir": str(cfg.base_dir),
+            "launch_file": str(cfg.path),
             "python": sys.executable, "name": name}
 
 
@@ -646,7 +647,8 @@ class Supervisor:
                            sim_time_s=(float(rec["sim_time_ns"]) * 1e-9 if int(rec["sim_time_ns"]) >= 0
                                        else None))
             rows.append(row)
-        return {"namespace": self.namespace, "config": str(self.cfg.path), "run_dir": str(self.run_dir),
+        return {"namespace": self.namespace, "config": str(self.cfg.path),
+                "config_dir": str(self.cfg.base_dir), "run_dir": str(self.run_dir),
                 "pid": os.getpid(), "stopping": self.stopping, "uptime_s": now - self.started_wall_s,
                 "clock": self.cfg.clock,
                 "sim_time_s": self.bus.sim_time_s() if self.bus is not None else None,

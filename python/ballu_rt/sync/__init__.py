@@ -1,2 +1,6 @@
 """The sync link's Python side: the ``sync:`` configuration (``ballu_rt.sync.config``) that the C++ daemon
 ``ballu-syncd`` reads as JSON, and its pre-shared key (``ballu_rt.sync.keys``: ``ballu-rt sync keygen``)."""
+
+#: The TCP port of the robot's agent (``ballu-rt agent``: its ``ballu-syncd`` carries ``--host`` commands);
+#: a launch file's data link (its ``sync:`` section) uses its own, 7447 in the shipped files.
+AGENT_PORT = 7448
