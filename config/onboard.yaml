@@ -9,6 +9,9 @@
 # the on-board estimator (issue 14) will write `state` from imu, tof and joint_enc; until then `state` is
 # declared external (a hand-started estimator or the sync daemon's mirror may write it), and the pattern
 # generator, which needs no state, walks.
+#
+# The sync daemon sends the robot's channels to a workstation that attaches (`ballu-rt attach ballu3.local`:
+# logging runs there, as in the dissertation's on-board architecture) and receives its teleop commands.
 namespace: robot
 channels: channels.yaml
 clock: wall
@@ -16,8 +19,14 @@ run_dir: out/robot
 defaults:
   restart: {policy: always, backoff_s: 0.2, backoff_max_s: 5.0, max_restarts: 10, window_s: 60}
   stop_timeout_s: 3.0
-external_writers: [state, teleop]
+external_writers: [state]
 processes:
+  sync:
+    module: ballu_rt.nodes.syncd
+    args: [--from, "{launch_file}"]   # the sync: section below
+    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, state, knee_cmd]
+    writes: [teleop, link]
+    rt_priority: 40
   sensor_poller:
     module: ballu_rt.nodes.sensor_poller
     args: [--robot, ballu3]
@@ -39,3 +48,13 @@ processes:
     writes: [knee_cmd]
     rt_priority: 50               # SCHED_FIFO when permitted (the unit sets LimitRTPRIO=90), else a warning
     watchdog_s: 1.0               # a controller that stops beating is killed and restarted
+
+# What the sync daemon mirrors (ballu_rt.sync.config): `ballu-rt attach` on the workstation asks the robot's
+# agent for this section and runs the other half (the same channels, the logger).
+sync:
+  role: robot
+  listen: 0.0.0.0:7447
+  key_file: /etc/ballu-rt/sync.key  # `sudo deploy/install.sh --keygen`; the workstation holds a copy
+  up: [imu, tof, joint_enc, servo_cmd, sensor_health, state, knee_cmd]
+  down: [teleop]
+  heartbeat_s: 0.2

@@ -15,6 +15,7 @@ edited in /etc/ballu-rt is kept (the shipped version goes next to it as FILE.new
   sudo deploy/install.sh                       install and enable (starts at boot)
   sudo deploy/install.sh --start               ... and (re)start it now
   sudo deploy/install.sh --operator alice      ... and let alice use `ballu-rt status/stop/logs`
+  sudo deploy/install.sh --keygen              ... and make the sync link's key /etc/ballu-rt/sync.key
   deploy/install.sh --dry-run                  show the steps, change nothing (no root needed)
   deploy/install.sh --root /tmp/r              install into /tmp/r as if it were / (no root needed)
 
@@ -35,7 +36,12 @@ Options:
   --root DIR       install into DIR as if it were /: every file under DIR, and the commands that would change
                    this machine (useradd, usermod, systemctl) are printed, not run. For tests and for
                    inspecting an install (a venv is not relocatable: DIR/opt/ballu-rt/venv runs from DIR)
-  --no-enable      do not enable the unit (it does not start at boot)
+  --keygen         make the sync link's pre-shared key /etc/ballu-rt/sync.key (mode 0600, owned by --user)
+                   when there is none; copy it to each workstation as ~/.config/ballu-rt/sync.key
+  --agent-listen ADDR
+                   where the agent's ballu-syncd listens for workstations (default 0.0.0.0:7448)
+  --no-agent       do not install ballu-rt-agent.service (no `ballu-rt ... --host` from workstations)
+  --no-enable      do not enable the units (they do not start at boot)
   --start          (re)start the service now
   --dry-run        print every step and change nothing
   -h, --help       this help
@@ -56,6 +62,9 @@ ROOT=""
 ENABLE=1
 START=0
 DRY=0
+KEYGEN=0
+AGENT=1
+AGENT_LISTEN=0.0.0.0:7448
 # Fixed paths of the installed system. ETC is ballu_rt.config.paths.SYSTEM_CONFIG_DIR (the CLI searches it
 # too); the unit's RuntimeDirectory=ballu-rt is ballu_rt.supervisor.paths.SERVICE_RUNTIME_DIR.
 ETC=/etc/ballu-rt
@@ -80,6 +89,9 @@ while [ $# -gt 0 ]; do
     --system-site-packages) SITE_PACKAGES=1; shift ;;
     --root) need "$@"; ROOT="$2"; shift 2 ;;
     --no-enable) ENABLE=0; shift ;;
+    --keygen) KEYGEN=1; shift ;;
+    --no-agent) AGENT=0; shift ;;
+    --agent-listen) need "$@"; AGENT_LISTEN="$2"; shift 2 ;;
     --start) START=1; shift ;;
     --dry-run) DRY=1; shift ;;
     -h|--help) usage; exit 0 ;;
@@ -236,6 +248,21 @@ else
   say "$(printf '%s\n' "$out" | tail -n 1)"
 fi
 
+# The sync link's key: made once (never replaced: every workstation holds a copy), owned by the service's user
+# (the daemon refuses a key file that is not its own, or that others can read).
+KEY_FILE="$ETC/sync.key"
+if [ "$KEYGEN" = 1 ]; then
+  if [ -e "$ROOT$KEY_FILE" ]; then
+    say "keeping the sync key $ROOT$KEY_FILE (copy it to workstations as ~/.config/ballu-rt/sync.key)"
+  else
+    say "making the sync key $ROOT$KEY_FILE (mode 0600)"
+    run "$ROOT$VENV/bin/ballu-rt" sync keygen --out "$ROOT$KEY_FILE" -q
+  fi
+  system chown "$USER_NAME:$USER_NAME" "$KEY_FILE"
+elif [ ! -e "$ROOT$KEY_FILE" ]; then
+  say "no sync key $ROOT$KEY_FILE: the sync link and the agent refuse to run without one (--keygen makes it)"
+fi
+
 # 4. `ballu-rt` on PATH for operators: a link to the venv's (relative, so that it is right under --root too).
 link_target="../../..$VENV/bin/ballu-rt"
 if [ -L "$ROOT$BIN_LINK" ] && [ "$(readlink "$ROOT$BIN_LINK")" = "$link_target" ]; then
@@ -248,29 +275,43 @@ else
   run ln -sfn "$link_target" "$ROOT$BIN_LINK"
 fi
 
-# 5. The unit, rendered from the template.
+# 5. The units, rendered from the one template: the supervisor and (unless --no-agent) the agent.
 protect_home=yes
 for p in "$VENV" "$ETC"; do
   case "$p" in /home/*|/root/*|/run/user/*) protect_home=read-only ;; esac
 done
-unit="$(sed -e "s|@VENV@|$VENV|g" -e "s|@USER@|$USER_NAME|g" -e "s|@STATE_DIR@|$STATE_DIR|g" \
-  -e "s|@ETC@|$ETC|g" -e "s|@CONFIG@|$CONFIG|g" -e "s|@GROUPS@|${GROUPS_FOUND[*]:-}|g" \
-  -e "s|@PROTECT_HOME@|$protect_home|g" "$SOURCE/deploy/ballu-rt.service.in")"
-unit_file="$UNIT_DIR/ballu-rt.service"
-if [ -f "$ROOT$unit_file" ] && [ "$unit" = "$(cat "$ROOT$unit_file")" ]; then
-  say "unit $ROOT$unit_file is up to date"
-else
-  say "writing $ROOT$unit_file"
-  printf '%s\n' "$unit" | write "$unit_file"
-  system systemctl daemon-reload
+render_unit() {  # render_unit DESCRIPTION EXEC_START
+  sed -e "s|@DESCRIPTION@|$1|g" -e "s|@EXEC_START@|$2|g" -e "s|@VENV@|$VENV|g" -e "s|@USER@|$USER_NAME|g" \
+    -e "s|@STATE_DIR@|$STATE_DIR|g" -e "s|@ETC@|$ETC|g" -e "s|@CONFIG@|$CONFIG|g" \
+    -e "s|@GROUPS@|${GROUPS_FOUND[*]:-}|g" -e "s|@PROTECT_HOME@|$protect_home|g" "$SOURCE/deploy/ballu-rt.service.in"
+}
+install_unit() {  # install_unit NAME TEXT
+  local unit_file="$UNIT_DIR/$1"
+  if [ -f "$ROOT$unit_file" ] && [ "$2" = "$(cat "$ROOT$unit_file")" ]; then
+    say "unit $ROOT$unit_file is up to date"
+  else
+    say "writing $ROOT$unit_file"
+    printf '%s\n' "$2" | write "$unit_file"
+    RELOAD=1
+  fi
+}
+RELOAD=0
+UNITS=(ballu-rt.service)
+install_unit ballu-rt.service "$(render_unit "ballu-rt supervisor: the shared-memory bus and every process of the robot" \
+  "$VENV/bin/ballu-rt up \${BALLU_CONFIG}")"
+if [ "$AGENT" = 1 ]; then
+  install_unit ballu-rt-agent.service "$(render_unit "ballu-rt agent: launch files started, watched and stopped from workstations (ballu-rt ... --host)" \
+    "$VENV/bin/ballu-rt agent --listen $AGENT_LISTEN --key $KEY_FILE")"
+  UNITS+=(ballu-rt-agent.service)
 fi
+[ "$RELOAD" = 0 ] || system systemctl daemon-reload
 
 # 6. Enable (start at boot) and optionally start now.
 if [ "$ENABLE" = 1 ]; then
-  system systemctl enable ballu-rt.service
+  system systemctl enable "${UNITS[@]}"
 fi
 if [ "$START" = 1 ]; then
-  system systemctl restart ballu-rt.service
+  system systemctl restart "${UNITS[@]}"
 fi
 if [ "${#OPERATORS[@]}" = 0 ]; then
   say "operators: \`sudo usermod -aG $USER_NAME NAME\` (or --operator NAME) lets NAME use ballu-rt status/stop/logs"

@@ -333,3 +333,56 @@ def test_root_install_with_a_new_venv(tmp_path: Path) -> None:
     assert check.stdout.startswith(f"ballu3: {root}/etc/ballu-rt/robots/ballu3.yaml")
     assert not list((venv / "lib").glob("python*/site-packages/torch")), "the robot's venv has no torch"
     print(f"full install into a root: {time.monotonic() - started:.0f} s")
+
+
+def test_keygen_and_the_agent_unit(tmp_path: Path) -> None:
+    """--keygen makes the link's key (0600, chown to the service's user printed under --root) and keeps it on
+    a second run; the agent's unit is the same template as the supervisor's (same user, devices, hardening),
+    and its ExecStart notifies systemd and serves its socket."""
+    from ballu_rt.supervisor.remote import AgentClient
+
+    root = make_root(tmp_path / "root")
+    res = install(root, "--keygen", "--agent-listen", "127.0.0.1:0")
+    key = root / "etc/ballu-rt/sync.key"
+    assert key.stat().st_mode & 0o777 == 0o600 and len(key.read_text().strip()) == 64
+    assert any("not run]" in line and "chown ballu:ballu /etc/ballu-rt/sync.key" in line
+               for line in res.stdout.splitlines()), res.stdout
+    assert "systemctl enable ballu-rt.service ballu-rt-agent.service" in res.stdout
+    assert "--listen 127.0.0.1:0 " in (root / "etc/systemd/system/ballu-rt-agent.service").read_text()
+    first = key.read_bytes()
+    res = install(root, "--keygen")
+    assert key.read_bytes() == first and "keeping the sync key" in res.stdout  # never replaced
+    sup = unit_settings((root / "etc/systemd/system/ballu-rt.service").read_text())
+    agent = unit_settings((root / "etc/systemd/system/ballu-rt-agent.service").read_text())
+    assert agent["ExecStart"] == [f"{PYENV}/bin/ballu-rt agent --listen 0.0.0.0:7448 --key "
+                                  "/etc/ballu-rt/sync.key"]
+    assert {k: v for k, v in agent.items() if k not in ("ExecStart", "Description")} == \
+        {k: v for k, v in sup.items() if k not in ("ExecStart", "Description")}
+    assert sup["RuntimeDirectoryPreserve"] == ["yes"]  # two units share /run/ballu-rt
+
+    env = {**os.environ, **unit_environment(root)}
+    for var in ("BALLU_RUNTIME_DIR", "XDG_RUNTIME_DIR"):
+        env.pop(var, None)
+    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    notify.bind(str(tmp_path / "notify.sock"))
+    notify.settimeout(30)
+    env.update(RUNTIME_DIRECTORY=str(tmp_path / "run"), NOTIFY_SOCKET=str(tmp_path / "notify.sock"),
+               WATCHDOG_USEC="1000000", STATE_DIRECTORY=str(tmp_path / "state"))
+    argv = [f"{root}{agent['ExecStart'][0].split()[0]}", "agent", "--local-only"]
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        got: list[str] = []
+        while "READY=1" not in got or "WATCHDOG=1" not in got[got.index("READY=1"):]:
+            got += notify.recv(4096).decode().split("\n")
+        with AgentClient.unix(tmp_path / "run" / "agent.sock") as client:
+            hello = client.call("hello")
+        assert hello["config_dir"] == str((root / "etc/ballu-rt").resolve())  # the robot's files
+        proc.send_signal(signal.SIGTERM)
+        while "STOPPING=1" not in got:
+            got += notify.recv(4096).decode().split("\n")
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        notify.close()

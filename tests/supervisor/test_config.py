@@ -69,8 +69,9 @@ def test_good_file_parses_in_dependency_order(tmp_path: Path) -> None:
 
 def test_shipped_launch_files_are_valid() -> None:
     root = Path(__file__).resolve().parents[2] / "config"
-    for name in ("sim.yaml", "sim-data-driven.yaml", "onboard.yaml", "offboard.yaml"):
-        load_launch(root / name)
+    for path in sorted(root.glob("*.yaml")):
+        if path.name != "channels.yaml":
+            load_launch(path)
 
 
 @pytest.mark.parametrize(("text", "line", "key", "words"), [
@@ -333,3 +334,31 @@ def test_lockstep_partners_are_checked(tmp_path: Path, value: str, words: str) -
     err = error_of(tmp_path, text)
     assert err.key is not None and err.key.startswith("processes.bridge.lockstep_with"), str(err)
     assert words in str(err)
+
+
+def test_config_dir_is_where_relative_paths_and_the_placeholder_point(tmp_path: Path) -> None:
+    """``load_launch(file, config_dir)`` (``up --config-dir``, the robot's agent): the channel table and
+    ``{config_dir}`` are the given folder's, ``{launch_file}`` is the file itself."""
+    from ballu_rt.supervisor.daemon import placeholders
+
+    robot = tmp_path / "robot"
+    robot.mkdir()
+    (robot / "channels.yaml").write_text(CHANNELS)
+    sent = tmp_path / "sent"
+    sent.mkdir()
+    path = sent / "launch.yaml"  # no channels.yaml next to it
+    path.write_text(GOOD.replace('command: [sleep, "5"]',
+                                 'command: [sleep, "{config_dir}", "{launch_file}"]'))
+    with pytest.raises(ConfigError, match="channel table not found"):
+        load_launch(path)
+    cfg = load_launch(path, robot)
+    assert cfg.channels_path == (robot / "channels.yaml").resolve() and cfg.base_dir == robot.resolve()
+    argv = cfg.process("bridge").argv(placeholders(cfg, "test", tmp_path / "run", "bridge"))
+    assert argv == ["sleep", str(robot.resolve()), str(path.resolve())]
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_launch(path, tmp_path / "nowhere")
+
+
+def test_the_agents_socket_name_is_no_namespace(tmp_path: Path) -> None:
+    err = error_of(tmp_path, GOOD.replace("namespace: test", "namespace: agent"))
+    assert err.line == 1 and "reserved" in str(err)

@@ -358,7 +358,11 @@ class AgentProcess:
 
     def run(self) -> int:
         from ballu_rt.bus.binaries import binary
+        from ballu_rt.supervisor.notify import Notifier
 
+        # systemd (ballu-rt-agent.service, Type=notify): READY once the socket is up, WATCHDOG from the loop.
+        # The variables are taken out of the environment: the supervisors it starts are not the unit's main.
+        notifier = Notifier.from_environ()
         stop = threading.Event()
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda *_: stop.set())
@@ -381,9 +385,15 @@ class AgentProcess:
             argv += list(self.syncd_args)
         log.info("agent listening on %s%s", self.socket_path,
                  f"; workstations reach it through ballu-syncd on {self.listen}" if self.listen else "")
+        notifier.send("READY=1", f"STATUS=serving {self.socket_path}"
+                      + (f" and workstations on {self.listen}" if self.listen else ""))
+        next_watchdog = 0.0
         backoff, next_start = 0.5, 0.0
         try:
             while not stop.is_set():
+                if notifier.watchdog_s is not None and time.monotonic() >= next_watchdog:
+                    notifier.send("WATCHDOG=1")
+                    next_watchdog = time.monotonic() + notifier.watchdog_s
                 if argv and syncd is None and time.monotonic() >= next_start:
                     syncd = subprocess.Popen(argv, stdin=subprocess.DEVNULL)
                     started_at = time.monotonic()
@@ -402,6 +412,7 @@ class AgentProcess:
                 stop.wait(0.2)
         finally:
             log.info("agent stopping")
+            notifier.send("STOPPING=1", "STATUS=stopping the supervisors it started")
             if syncd is not None and syncd.poll() is None:
                 syncd.terminate()
                 with contextlib.suppress(subprocess.TimeoutExpired):
