@@ -7,8 +7,9 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 
-# System packages: compiler, EGL/Mesa for headless MuJoCo rendering, systemd-analyze for the unit check.
-APT_PACKAGES=(g++ python3-venv python3-dev libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 systemd libsodium-dev)
+# System packages: compiler, EGL/Mesa for headless MuJoCo rendering, systemd-analyze for the unit check,
+# libsodium for the sync link, iproute2 for the two-host test (network namespaces).
+APT_PACKAGES=(g++ python3-venv python3-dev libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 systemd libsodium-dev iproute2)
 missing=()
 for pkg in "${APT_PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
