@@ -131,6 +131,10 @@ def _attach(args: argparse.Namespace) -> int:
                      duration_s=args.duration,
                      progress=not args.quiet)
     code = sup.run()
+    if sup.run_dir is not None and not args.config and (sup.run_dir / "attach.yaml") != cfg.path:
+        import shutil
+
+        shutil.copy(cfg.path, sup.run_dir / "attach.yaml")  # the run's record of what ran
     if sup.run_dir is not None:
         from ballu_rt.cli.run_summary import report_run
 
