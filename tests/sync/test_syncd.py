@@ -135,6 +135,9 @@ def test_channels_are_mirrored_both_ways_with_numbers_times_and_a_link_record(tm
     shown = link_status(ws.ns)
     assert shown is not None and shown["connected"] and shown["records_received"] >= 300
     assert format_link(shown).startswith("link up, rtt ")
+    listed = subprocess.run([sys.executable, "-m", "ballu_rt.cli", "bus", "list", "-n", ws.ns],
+                            capture_output=True, text=True, timeout=60).stdout
+    assert "\nlink up, rtt " in listed, listed  # `bus list` shows the link too
     hbs = robot.bus.reader(hb.heartbeat_channel("sync")).read()
     assert hbs is not None and hbs.record["pid"] == robot.proc.pid
     assert robot.stop() == 0 and ws.stop() == 0

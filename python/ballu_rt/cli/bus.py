@@ -237,6 +237,11 @@ def _list_one(bus: Any) -> None:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     for r in rows:
         print("  ".join(cell.ljust(w) for cell, w in zip(r, widths, strict=True)).rstrip())
+    from ballu_rt.cli.supervisor import format_link, link_status
+
+    link = link_status(bus.header()["namespace"]) if any(c["name"] == "link" for c in info) else None
+    if link is not None:  # the sync daemon's newest link record: the mirrored channels' freshness at a glance
+        print(format_link(link))
 
 
 def _c_type(dtype: str) -> str:
