@@ -156,3 +156,34 @@ def test_a_check_runs_on_the_robot(agent: AgentRun) -> None:
         reply = robot.request("up", name="mine.yaml", text=launch_text(ns), check=True, timeout_s=120)
     assert reply["ok"], reply
     assert f"namespace '{ns}'" in reply["output"] and "OK" in reply["output"]
+
+
+def test_any_request_gets_a_reply_never_an_exception(tmp_path: Path, monkeypatch) -> None:
+    """The agent's request parser under hypothesis: every JSON object, well-formed or not, gets a reply
+    dict with ``ok`` (and an ``error`` when false); nothing starts but from a valid ``up``."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    from ballu_rt.supervisor.agent import Agent
+
+    monkeypatch.setenv("BALLU_RUNTIME_DIR", str(tmp_path / "rt"))
+    (tmp_path / "cfg").mkdir()
+    agent = Agent(config_dir=tmp_path / "cfg", launch_dir=tmp_path / "launch")
+    scalars = st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20)
+    values = st.recursive(scalars, lambda inner: st.lists(inner, max_size=3)
+                          | st.dictionaries(st.text(max_size=8), inner, max_size=3), max_leaves=8)
+    keys = st.sampled_from(["name", "text", "namespace", "duration_s", "check", "request", "replies",
+                            "reply_timeout_s", "offset", "max_bytes"]) | st.text(max_size=8)
+    commands = st.sampled_from(["hello", "list", "up", "forward", "log_read"]) | st.text(max_size=8)
+    requests = st.builds(lambda cmd, rest: {"cmd": cmd, **rest}, commands,
+                         st.dictionaries(keys, values, max_size=5))
+
+    @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+    @given(requests)
+    def check(request: dict) -> None:
+        reply = agent.handle(request)
+        assert isinstance(reply, dict) and isinstance(reply.get("ok"), bool)
+        assert reply["ok"] or isinstance(reply.get("error"), str)
+
+    check()
+    assert agent.started == []
