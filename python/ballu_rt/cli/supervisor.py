@@ -168,31 +168,6 @@ def format_status(st: dict[str, Any]) -> str:
     return "\n".join(line.rstrip() for line in lines)
 
 
-def link_status(namespace: str) -> dict[str, Any] | None:
-    """The sync daemon's newest ``link`` record on the namespace's bus (None: no link channel, or never
-    written), as plain values; ``age_s`` is how old the record itself is."""
-    import time
-
-    from ballu_rt.bus import Bus
-    from ballu_rt.bus.errors import BusError
-    from ballu_rt.bus.text import decode_text
-
-    try:
-        bus = Bus.attach(namespace)
-        if "link" not in bus.channels():
-            return None
-        sample = bus.reader("link").read()
-    except (BusError, OSError):
-        return None
-    if sample is None:
-        return None
-    r = sample.record
-    out: dict[str, Any] = {name: (decode_text(r[name]) if name == "last_error" else r[name].item())
-                           for name in r.dtype.names}
-    out["age_s"] = (time.monotonic_ns() - sample.t_ns) * 1e-9
-    return out
-
-
 def format_link(link: dict[str, Any]) -> str:
     state = "up" if link["connected"] else "DOWN"
     parts = [f"link {state}", f"rtt {link['rtt_ns'] * 1e-6:.2f} ms" if link["rtt_ns"] else "rtt -",
@@ -206,6 +181,12 @@ def format_link(link: dict[str, Any]) -> str:
     if link["age_s"] > 5:
         parts.append(f"(record {link['age_s']:.0f} s old: is ballu-syncd running?)")
     return ", ".join(parts)
+
+
+def link_status(namespace: str) -> dict[str, Any] | None:
+    from ballu_rt.sync.status import link_status as newest
+
+    return newest(namespace)
 
 
 def _status(args: argparse.Namespace) -> int:
@@ -305,10 +286,11 @@ def _remote_status(args: argparse.Namespace) -> int:
 
     with _agent(args) as robot:
         st = _check(robot.forward("status", args.namespace)[0])
+    link = st.pop("link", None)  # the robot's own link record (its sync daemon's), when it has one
     if args.json:
-        print(json.dumps({**st, "host": args.host}, indent=2))
+        print(json.dumps({**st, "link": link, "host": args.host}, indent=2))
     else:
-        print(f"on {args.host}: " + format_status(st))
+        print(f"on {args.host}: " + format_status(st) + (f"\n{format_link(link)}" if link else ""))
     return 0
 
 

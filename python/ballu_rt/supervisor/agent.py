@@ -148,7 +148,12 @@ class Agent:
         namespace = _namespace(request)
         with connect_supervisor(namespace) as client:
             st = client.request("status")
-            out = [st] if inner["cmd"] == "status" else [client.request(inner.pop("cmd"), **inner)]
+            if inner["cmd"] == "status":
+                from ballu_rt.sync.status import link_status
+
+                out = [{**st, "link": link_status(st["namespace"])}] if st.get("namespace") else [st]
+            else:
+                out = [client.request(inner.pop("cmd"), **inner)]
             while len(out) < replies and out[-1].get("ok"):
                 try:
                     out.append(client.receive(timeout_s=timeout_s))
