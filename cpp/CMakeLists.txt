@@ -73,6 +73,9 @@ add_library(ballu_sync STATIC
   src/sync/secure_channel.cpp
   src/sync/mirror.cpp
   src/sync/daemon.cpp
+  src/sync/socket_io.cpp
+  src/sync/control_client.cpp
+  src/sync/epoch_store.cpp
 )
 target_include_directories(ballu_sync PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(ballu_sync PUBLIC ballu_bus ballu_warnings)

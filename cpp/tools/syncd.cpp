@@ -3,8 +3,12 @@
 //   --listen HOST:PORT | --connect HOST:PORT
 //   --key FILE (default $BALLU_SYNC_KEY, else $BALLU_CONFIG_DIR/sync.key, else /etc/ballu-rt/sync.key as root,
 //               else ~/.config/ballu-rt/sync.key: where `ballu-rt sync keygen` writes it)
-//   --send CH[,CH...]  --recv CH[,CH...]  --heartbeat-s S  --link-timeout-s S  --backoff-s S
-//   --backoff-max-s S  --link-channel CH  -q
+//   --send CH[,CH...]  --recv CH[,CH...]  (a channel, or FROM=TO: sending, the local name=the name on the
+//               wire; receiving, the peer's name=the local name: --recv events=robot_events)
+//   --control-socket PATH  (--listen only) relay control sessions (`ballu-rt status --host`) to the robot's
+//               agent on this Unix stream socket; with no --send/--recv the daemon is control-only: no
+//               namespace needed, no bus, no heartbeat, no link record
+//   --heartbeat-s S  --link-timeout-s S  --backoff-s S  --backoff-max-s S  --link-channel CH  -q
 #include <unistd.h>
 
 #include <csignal>
@@ -22,6 +26,9 @@ std::atomic<bool> g_stop{false};
 
 void on_signal(int) { g_stop.store(true); }
 
+std::vector<ballu::sync::Route> routes(const std::string& s, bool receiving);
+[[noreturn]] void usage(const char* why);
+
 std::vector<std::string> split(const std::string& s) {
   std::vector<std::string> out;
   size_t i = 0;
@@ -37,9 +44,21 @@ std::vector<std::string> split(const std::string& s) {
 
 [[noreturn]] void usage(const char* why) {
   std::fprintf(stderr, "ballu-syncd: error: %s\nusage: ballu-syncd [-n NS] [--name NAME] (--listen|--connect) HOST:PORT "
-                       "--key FILE [--send CH,...] [--recv CH,...] [--heartbeat-s S] [--link-timeout-s S] "
-                       "[--backoff-s S] [--backoff-max-s S] [--link-channel CH] [-q]\n", why);
+                       "--key FILE [--send CH[=WIRE],...] [--recv CH[=LOCAL],...] [--control-socket PATH] [--heartbeat-s S] "
+                       "[--link-timeout-s S] [--backoff-s S] [--backoff-max-s S] [--link-channel CH] [-q]\n", why);
   std::exit(2);
+}
+
+std::vector<ballu::sync::Route> routes(const std::string& s, bool receiving) {
+  std::vector<ballu::sync::Route> out;
+  for (const auto& item : split(s)) {
+    try {
+      out.push_back(ballu::sync::parse_route(item, receiving));
+    } catch (const std::exception& e) {
+      usage((std::string(receiving ? "--recv: " : "--send: ") + e.what()).c_str());
+    }
+  }
+  return out;
 }
 
 double positive(const char* opt, const char* v) {
@@ -79,9 +98,11 @@ int main(int argc, char** argv) {
     } else if (a == "--key") {
       cfg.key_file = value();
     } else if (a == "--send") {
-      cfg.send = split(value());
+      cfg.send = routes(value(), false);
     } else if (a == "--recv") {
-      cfg.recv = split(value());
+      cfg.recv = routes(value(), true);
+    } else if (a == "--control-socket") {
+      cfg.control_socket = value();
     } else if (a == "--heartbeat-s") {
       cfg.heartbeat_s = positive("--heartbeat-s", value());
     } else if (a == "--link-timeout-s") {
@@ -98,8 +119,10 @@ int main(int argc, char** argv) {
       usage(("unknown option " + a).c_str());
     }
   }
-  if (cfg.ns.empty()) usage("no namespace (-n NS or $BALLU_BUS)");
+  const bool mirror = !cfg.send.empty() || !cfg.recv.empty();
+  if (cfg.ns.empty() && mirror) usage("no namespace (-n NS or $BALLU_BUS)");
   if (!have_addr) usage("--listen HOST:PORT (robot) or --connect HOST:PORT (workstation)");
+  if (!cfg.control_socket.empty() && !cfg.server) usage("--control-socket goes with --listen (the robot's side)");
   if (cfg.key_file.empty()) {  // where `ballu-rt sync keygen` puts it
     if (const char* k = std::getenv("BALLU_SYNC_KEY"); k && *k) {
       cfg.key_file = k;
@@ -113,7 +136,7 @@ int main(int argc, char** argv) {
       usage("--key FILE (make one with `ballu-rt sync keygen`)");
     }
   }
-  if (cfg.send.empty() && cfg.recv.empty()) usage("nothing to mirror (--send, --recv)");
+  if (!mirror && cfg.control_socket.empty()) usage("nothing to mirror (--send, --recv) and no --control-socket");
   struct sigaction sa {};
   sa.sa_handler = on_signal;
   sigaction(SIGTERM, &sa, nullptr);

@@ -140,6 +140,20 @@ std::string_view role_name(Role role) noexcept {
   return "unknown";
 }
 
+std::string_view session_name(SessionKind kind) noexcept {
+  switch (kind) {
+    case SessionKind::kMirror: return "mirror";
+    case SessionKind::kControl: return "control";
+  }
+  return "unknown";
+}
+
+ChannelSchema channel_schema_as(const bus::Table& table, const std::string& local, const std::string& wire) {
+  bus::ChannelSpec spec = table.channel(local).spec;  // throws naming the table's channels
+  spec.name = wire;
+  return {wire, bus::Table::from_specs({spec}).canonical_text()};
+}
+
 std::vector<ChannelSchema> channel_schemas(const bus::Table& table, const std::vector<std::string>& channels) {
   std::vector<ChannelSchema> out;
   const auto one = [&](const bus::ChannelLayout& ch) {
@@ -155,7 +169,16 @@ std::vector<ChannelSchema> channel_schemas(const bus::Table& table, const std::v
 
 std::vector<std::byte> encode_hello(const Hello& hello) {
   const auto invalid = [](const std::string& m) { return Error(ErrorCode::kInvalidArgument, "sync HELLO: " + m); };
-  if (!valid_namespace(hello.ns)) throw invalid("namespace " + printable(hello.ns) + " is not [A-Za-z0-9_-]{1,48}");
+  const bool mirror = (hello.sessions & session_bit(SessionKind::kMirror)) != 0;
+  if (!(hello.ns.empty() && !mirror) && !valid_namespace(hello.ns)) {
+    throw invalid("namespace " + printable(hello.ns) + " is not [A-Za-z0-9_-]{1,48}");
+  }
+  if (hello.sessions == 0 || (hello.sessions & ~kSessionBits) != 0 ||
+      (hello.role == Role::kClient && hello.sessions != session_bit(SessionKind::kMirror) &&
+       hello.sessions != session_bit(SessionKind::kControl))) {
+    throw invalid("session kinds " + std::to_string(hello.sessions) + " (a client asks for one kind, a server "
+                  "offers some)");
+  }
   if (hello.channels.size() > bus::kMaxChannels) {
     throw invalid(std::to_string(hello.channels.size()) + " channels, limit " + std::to_string(bus::kMaxChannels));
   }
@@ -163,8 +186,11 @@ std::vector<std::byte> encode_hello(const Hello& hello) {
   put_bytes(out, kHelloMagic.data(), kHelloMagic.size());
   put_u16(out, hello.version);
   out.push_back(static_cast<std::byte>(hello.role));
+  out.push_back(static_cast<std::byte>(hello.sessions));
   put_bytes(out, hello.nonce.data(), hello.nonce.size());
   put_bytes(out, hello.kx_public.data(), hello.kx_public.size());
+  put_u32(out, static_cast<uint32_t>(hello.bus_epoch));
+  put_u32(out, static_cast<uint32_t>(hello.bus_epoch >> 32));
   put_u16(out, static_cast<uint16_t>(hello.ns.size()));
   put_bytes(out, hello.ns.data(), hello.ns.size());
   put_u16(out, static_cast<uint16_t>(hello.channels.size()));
@@ -218,16 +244,30 @@ HelloParse parse_hello(std::span<const std::byte> frame) noexcept {
       return bad("unknown role " + std::to_string(role));
     }
     r.hello.role = static_cast<Role>(role);
+    if (!in.u8(r.hello.sessions)) return bad("truncated in the session kinds");
+    if (r.hello.sessions == 0 || (r.hello.sessions & ~kSessionBits) != 0) {
+      return bad("unknown session kinds " + std::to_string(r.hello.sessions));
+    }
+    if (r.hello.role == Role::kClient && r.hello.sessions != session_bit(SessionKind::kMirror) &&
+        r.hello.sessions != session_bit(SessionKind::kControl)) {
+      return bad("a client asks for one session kind, not " + std::to_string(r.hello.sessions));
+    }
+    const bool mirror = (r.hello.sessions & session_bit(SessionKind::kMirror)) != 0;
     if (!in.bytes(r.hello.nonce.data(), r.hello.nonce.size())) return bad("truncated in the nonce");
     if (!in.bytes(r.hello.kx_public.data(), r.hello.kx_public.size())) return bad("truncated in the public key");
+    uint32_t epoch_lo = 0, epoch_hi = 0;
+    if (!in.u32(epoch_lo) || !in.u32(epoch_hi)) return bad("truncated in the bus epoch");
+    r.hello.bus_epoch = uint64_t{epoch_hi} << 32 | epoch_lo;
     uint16_t ns_len = 0;
     if (!in.u16(ns_len)) return bad("truncated in the namespace length");
-    if (ns_len == 0 || ns_len > bus::kMaxNamespaceLength) {
-      return bad("namespace length " + std::to_string(ns_len) + " (1 to " +
+    if ((ns_len == 0 && mirror) || ns_len > bus::kMaxNamespaceLength) {
+      return bad("namespace length " + std::to_string(ns_len) + " (" + (mirror ? "1" : "0") + " to " +
                  std::to_string(bus::kMaxNamespaceLength) + ")");
     }
     if (!in.text(r.hello.ns, ns_len)) return bad("truncated in the namespace");
-    if (!valid_namespace(r.hello.ns)) return bad("namespace " + printable(r.hello.ns) + " is not [A-Za-z0-9_-]+");
+    if (ns_len != 0 && !valid_namespace(r.hello.ns)) {
+      return bad("namespace " + printable(r.hello.ns) + " is not [A-Za-z0-9_-]+");
+    }
     uint16_t count = 0;
     if (!in.u16(count)) return bad("truncated in the channel count");
     if (count > bus::kMaxChannels) {
@@ -376,6 +416,11 @@ HandshakeStatus Handshake::receive(std::span<const std::byte> frame) noexcept {
   }
 }
 
+SessionKind Handshake::session() const noexcept {
+  const Hello& client = role_ == Role::kClient ? local_ : peer_;
+  return client.sessions == session_bit(SessionKind::kControl) ? SessionKind::kControl : SessionKind::kMirror;
+}
+
 HandshakeStatus Handshake::on_hello(std::span<const std::byte> frame) {
   HelloParse parsed = parse_hello(frame);
   if (parsed.status == HelloStatus::kVersionMismatch) {
@@ -431,7 +476,15 @@ HandshakeStatus Handshake::on_auth(std::span<const std::byte> frame) {
                                     keys_.transcript.size(), key.data());
   sodium_memzero(key.data(), key.size());
   if (rc != 0) return fail(HandshakeFailure::kAuth, kAuthFailed);
-  if (options_.check_schemas) {
+  // The session: the client's kind, if the server offers it (both sides check, so both say the same).
+  const Hello& client = role_ == Role::kClient ? local_ : peer_;
+  const Hello& server = role_ == Role::kClient ? peer_ : local_;
+  if ((server.sessions & client.sessions) == 0) {
+    return fail(HandshakeFailure::kSession, client.sessions == session_bit(SessionKind::kControl)
+                                                ? "this daemon does not offer control (no --control-socket)"
+                                                : "this daemon serves control sessions only");
+  }
+  if (options_.check_schemas && session() == SessionKind::kMirror) {
     if (auto diff = compare_schemas(local_.channels, peer_.channels)) {
       std::string message = diff->what();
       schema_error_ = std::move(diff);

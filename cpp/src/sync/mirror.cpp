@@ -87,7 +87,7 @@ std::string Inbound::apply(const DataView& d) {
     std::copy_n(d.record(i), d.record_size, recs_.data() + size_t{i} * d.record_size);
     t_[i] = d.t_ns(i);
   }
-  head_ = writer_.write_at(recs_.data(), d.count, d.record_size, d.first_seq, t_.data());
+  head_ = writer_.write_at(recs_.data(), d.count, d.record_size, d.first_seq + base_, t_.data());
   last_t_ = t_[d.count - 1];
   received_ += d.count;
   return "";

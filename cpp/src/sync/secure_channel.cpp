@@ -41,7 +41,28 @@ void SecureChannel::WipeState::operator()(State* state) const noexcept {
 
 SecureChannel::~SecureChannel() { sodium_memzero(rx_key_.data(), rx_key_.size()); }
 
+SecureChannel::SecureChannel(SecureChannel&& other) noexcept { *this = std::move(other); }
+
+SecureChannel& SecureChannel::operator=(SecureChannel&& other) noexcept {
+  if (this == &other) return *this;
+  state_ = std::move(other.state_);
+  rx_key_ = other.rx_key_;
+  sodium_memzero(other.rx_key_.data(), other.rx_key_.size());
+  header_ = std::move(other.header_);
+  have_peer_header_ = other.have_peer_header_;
+  rx_closed_ = other.rx_closed_;
+  tx_closed_ = other.tx_closed_;
+  sealed_ = other.sealed_;
+  opened_ = other.opened_;
+  tx_error_ = std::move(other.tx_error_);
+  rx_error_ = std::move(other.rx_error_);
+  last_was_seal_.store(other.last_was_seal_.load(std::memory_order_relaxed), std::memory_order_relaxed);
+  return *this;
+}
+
 ChannelStatus SecureChannel::seal(std::span<const std::byte> plaintext, std::vector<std::byte>& frame, bool final) {
+  last_was_seal_.store(true, std::memory_order_relaxed);
+  std::string& error_ = tx_error_;
   error_.clear();
   if (tx_closed_ || !state_) {
     error_ = "seal() after the sending side was closed (a final message was sent)";
@@ -65,9 +86,11 @@ ChannelStatus SecureChannel::seal(std::span<const std::byte> plaintext, std::vec
 }
 
 ChannelStatus SecureChannel::open(std::span<const std::byte> frame, std::vector<std::byte>& plaintext) {
+  last_was_seal_.store(false, std::memory_order_relaxed);
+  std::string& error_ = rx_error_;
   error_.clear();
   plaintext.clear();
-  const auto close_with = [this](ChannelStatus status, std::string message) {
+  const auto close_with = [this, &error_](ChannelStatus status, std::string message) {
     rx_closed_ = true;
     error_ = std::move(message);
     return status;

@@ -91,10 +91,11 @@ std::vector<std::byte> mutate(Rng& rng, std::vector<std::byte> v, const std::vec
   return v;
 }
 
-// The offsets of the length fields of an encoded HELLO (u16 ns, u16 count, per channel u16 name + u32 text).
+// The offsets of the length fields of an encoded HELLO (u16 ns, u16 count, per channel u16 name + u32 text),
+// and of the version and the session kinds.
 std::vector<std::pair<size_t, size_t>> hello_lengths(const Hello& h) {
   std::vector<std::pair<size_t, size_t>> out;
-  size_t at = 8 + 2 + 1 + 32 + 32;
+  size_t at = 8 + 2 + 1 + 1 + 32 + 32 + 8;  // magic, version, role, sessions, nonce, key, bus epoch
   out.push_back({at, 2});
   at += 2 + h.ns.size();
   out.push_back({at, 2});
@@ -105,7 +106,8 @@ std::vector<std::pair<size_t, size_t>> hello_lengths(const Hello& h) {
     out.push_back({at, 4});
     at += 4 + ch.canonical_text.size();
   }
-  out.push_back({8, 2});  // the version
+  out.push_back({8, 2});   // the version
+  out.push_back({11, 1});  // the session kinds
   return out;
 }
 
@@ -146,6 +148,12 @@ TEST(mutated_inputs_always_give_a_status) {
   stream_lengths.push_back({stream.size(), 4});
   append_frame(stream, sealed_record);
   const auto hello_len = hello_lengths(client0.local_hello());
+  // A control client's HELLO (no namespace, no channels) as a second seed.
+  Hello control;
+  control.sessions = session_bit(SessionKind::kControl);
+  Handshake control0(Role::kClient, test_psk(5), control);
+  const std::vector<std::byte> control_hello = control0.outgoing().at(0);
+  const auto control_len = hello_lengths(control0.local_hello());
 
   Rng rng{0xBA11'0005'EEDULL};
   size_t hello_ok = 0, hello_bad = 0, frames_failed = 0, auth_rejected = 0, open_rejected = 0;
@@ -170,7 +178,8 @@ TEST(mutated_inputs_always_give_a_status) {
     }
     // 2. The HELLO parser, and the server's Handshake::receive awaiting a HELLO.
     {
-      const auto h = mutate(rng, client_hello, hello_len);
+      const bool ctl = rng.below(4) == 0;
+      const auto h = mutate(rng, ctl ? control_hello : client_hello, ctl ? control_len : hello_len);
       const HelloParse p = parse_hello(h);
       CHECK(p.ok() == p.error.empty());
       if (p.ok()) {

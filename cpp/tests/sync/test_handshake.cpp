@@ -80,13 +80,14 @@ TEST(wrong_psk_fails_on_both_sides_with_the_message) {
 TEST(version_mismatch_names_both_versions) {
   const Table t = robot_table();
   Hello future = local_hello(t);
-  future.version = 2;
+  future.version = kProtocolVersion + 1;
   Handshake client(Role::kClient, test_psk(1), future);
   Handshake server(Role::kServer, test_psk(1), local_hello(t));
   run(client, server);
   CHECK(server.status() == HandshakeStatus::kFailed);
   CHECK(server.failure() == HandshakeFailure::kVersion);
-  CHECK(contains(server.error(), "protocol version 2, this side speaks 1"));
+  CHECK(contains(server.error(), "protocol version " + std::to_string(kProtocolVersion + 1) + ", this side speaks " +
+                                     std::to_string(kProtocolVersion)));
   CHECK(client.status() == HandshakeStatus::kFailed);
   CHECK(client.failure() == HandshakeFailure::kVersion);
 
@@ -97,7 +98,7 @@ TEST(version_mismatch_names_both_versions) {
   v9.push_back(std::byte{0xee});
   const HelloParse p = parse_hello(v9);
   CHECK(p.status == HelloStatus::kVersionMismatch);
-  CHECK_EQ(p.error, std::string("protocol version 9, this side speaks 1"));
+  CHECK_EQ(p.error, "protocol version 9, this side speaks " + std::to_string(kProtocolVersion));
 }
 
 TEST(two_clients_are_refused) {
@@ -219,4 +220,99 @@ TEST(frames_after_done_or_failure) {
   CHECK(f.failure() == HandshakeFailure::kMalformed);
   CHECK(f.receive(bytes("more")) == HandshakeStatus::kFailed);  // sticky
   CHECK(f.outgoing().empty());
+}
+
+// Control sessions: a control client declares no channels, the schema comparison is skipped, and a client asking
+// for a kind the server does not offer is refused on both sides with the same sentence.
+Hello control_client_hello() {
+  Hello h;
+  h.sessions = session_bit(SessionKind::kControl);
+  return h;  // no namespace, no channels
+}
+
+TEST(a_control_session_skips_the_schemas) {
+  const Table t = robot_table();
+  Hello offer = local_hello(t, "robot");
+  offer.sessions = session_bit(SessionKind::kMirror) | session_bit(SessionKind::kControl);
+  offer.bus_epoch = 77;
+  Handshake client(Role::kClient, test_psk(1), control_client_hello());
+  Handshake server(Role::kServer, test_psk(1), offer);
+  run(client, server);
+  CHECK(client.status() == HandshakeStatus::kDone);
+  CHECK(server.status() == HandshakeStatus::kDone);
+  CHECK(client.session() == SessionKind::kControl);
+  CHECK(server.session() == SessionKind::kControl);
+  CHECK(client.keys().tx == server.keys().rx);
+  CHECK_EQ(client.peer_hello().bus_epoch, uint64_t{77});
+  // The same server takes a mirror client too (and compares its schemas).
+  Handshake mirror(Role::kClient, test_psk(1), local_hello(t, "ws"));
+  Handshake server2(Role::kServer, test_psk(1), offer);
+  run(mirror, server2);
+  CHECK(mirror.status() == HandshakeStatus::kDone);
+  CHECK(server2.session() == SessionKind::kMirror);
+  Handshake other(Role::kClient, test_psk(1), local_hello(robot_table("float64[3]"), "ws"));
+  Handshake server3(Role::kServer, test_psk(1), offer);
+  run(other, server3);
+  CHECK(other.failure() == HandshakeFailure::kSchema);
+}
+
+TEST(a_kind_the_server_does_not_offer_is_refused_on_both_sides) {
+  const Table t = robot_table();
+  // A control client against a mirror-only daemon.
+  Handshake client(Role::kClient, test_psk(1), control_client_hello());
+  Handshake server(Role::kServer, test_psk(1), local_hello(t, "robot"));
+  run(client, server);
+  CHECK(client.failure() == HandshakeFailure::kSession);
+  CHECK(server.failure() == HandshakeFailure::kSession);
+  CHECK_EQ(client.error(), std::string("this daemon does not offer control (no --control-socket)"));
+  CHECK_EQ(server.error(), client.error());
+  // A mirror client against a control-only daemon (no namespace, no channels).
+  Hello control_only;
+  control_only.sessions = session_bit(SessionKind::kControl);
+  Handshake m(Role::kClient, test_psk(1), local_hello(t, "ws"));
+  Handshake s(Role::kServer, test_psk(1), control_only);
+  run(m, s);
+  CHECK(m.failure() == HandshakeFailure::kSession);
+  CHECK_EQ(m.error(), std::string("this daemon serves control sessions only"));
+  CHECK_EQ(s.error(), m.error());
+  // The wrong key is still the first thing said.
+  Handshake c2(Role::kClient, test_psk(2), control_client_hello());
+  Handshake s2(Role::kServer, test_psk(1), local_hello(t, "robot"));
+  run(c2, s2);
+  CHECK(c2.failure() == HandshakeFailure::kAuth);
+}
+
+TEST(hello_session_kinds_epoch_and_namespace_rules) {
+  const Table t = robot_table();
+  Hello h = local_hello(t, "robot");
+  h.role = Role::kServer;
+  h.sessions = 3;
+  h.bus_epoch = 0x0123'4567'89ab'cdefULL;
+  const HelloParse ok = parse_hello(encode_hello(h));
+  CHECK(ok.ok());
+  CHECK(ok.hello == h);
+  // A control client: no namespace.
+  Hello c = control_client_hello();
+  const HelloParse pc = parse_hello(encode_hello(c));
+  CHECK(pc.ok());
+  CHECK(pc.hello.ns.empty());
+  // A mirror HELLO needs a namespace; a client asks for exactly one kind; unknown bits are refused.
+  Hello no_ns = local_hello(t, "robot");
+  no_ns.ns.clear();
+  CHECK_THROWS_CODE(encode_hello(no_ns), ballu::bus::ErrorCode::kInvalidArgument);
+  Hello both = control_client_hello();
+  both.sessions = 3;
+  CHECK_THROWS_CODE(encode_hello(both), ballu::bus::ErrorCode::kInvalidArgument);
+  auto wire = encode_hello(h);
+  wire[11] = std::byte{4};  // the sessions byte: magic 8, version 2, role 1
+  CHECK(contains(parse_hello(wire).error, "unknown session kinds 4"));
+  wire = encode_hello(h);
+  wire[10] = std::byte{1};  // a client offering both
+  CHECK(contains(parse_hello(wire).error, "a client asks for one session kind"));
+  // A renamed channel's schema: the local channel's fields under the wire name.
+  const auto as = channel_schema_as(t, "imu", "robot_imu");
+  CHECK_EQ(as.name, std::string("robot_imu"));
+  const Table renamed = Table::from_specs({ChannelSpec{"robot_imu", Kind::kStream, 64, t.channels()[0].spec.fields}});
+  CHECK(as.canonical_text == channel_schemas(renamed)[0].canonical_text);
+  CHECK(!compare_schemas({as}, channel_schemas(renamed)).has_value());
 }

@@ -9,11 +9,23 @@
 //     case kFailed: log(hs.error()); close(); }
 //
 // Messages (each one frame, framing in frame.hpp):
-//   1. both sides: HELLO = "BALLUSYN" | u16 version | u8 role | 32-byte nonce | 32-byte crypto_kx public key |
-//      u16 len + namespace | u16 count | count x (u16 len + channel name | u32 len + canonical text), all
-//      integers little-endian, every length bounded (below) and the frame consumed exactly. Plaintext: it
-//      holds nothing secret. parse_hello() checks magic and version first, so a future version that changes
-//      the rest of the layout still gets "protocol version X, this side speaks Y".
+//   1. both sides: HELLO = "BALLUSYN" | u16 version | u8 role | u8 sessions | 32-byte nonce |
+//      32-byte crypto_kx public key | u64 bus epoch | u16 len + namespace | u16 count |
+//      count x (u16 len + channel name | u32 len + canonical text), all integers little-endian, every length
+//      bounded (below) and the frame consumed exactly. Plaintext: it holds nothing secret. parse_hello()
+//      checks magic and version first, so a future version that changes the rest of the layout still gets
+//      "protocol version X, this side speaks Y".
+//      sessions: a set of SessionKind bits. The client's has exactly one: the session it asks for (mirror:
+//      the channels; control: a byte tunnel to the robot's agent, daemon.hpp). The server's has the kinds
+//      it offers (it sends its HELLO before it has seen the client's). Both sides check, once the peer
+//      authenticated, that the server offers what the client asks for, so both fail with the same clear
+//      message ("this daemon serves control sessions only", "this daemon does not offer control (no
+//      --control-socket)"). A control session declares no channels and skips the schema comparison.
+//      The namespace may be empty only in a HELLO without the mirror kind (a control client, a control-only
+//      daemon: no bus). The bus epoch identifies the sender's bus segment (bus_epoch(), daemon.hpp: a
+//      recreated bus numbers its records from 1 again); 0 without a bus. The channel names are the wire
+//      names (a side may write a channel under another local name; the canonical text is then that of its
+//      local channel renamed to the wire name, so the comparison is still field by field).
 //   2. both sides, once the peer's HELLO is in: AUTH = crypto_auth(transcript hash, auth key of the sender's
 //      role): 32 bytes.
 //
@@ -59,7 +71,8 @@
 
 namespace ballu::sync {
 
-inline constexpr uint16_t kProtocolVersion = 1;
+// 2: the session kinds and the bus epoch in the HELLO (control sessions, bus recreation).
+inline constexpr uint16_t kProtocolVersion = 2;
 inline constexpr std::string_view kHelloMagic = "BALLUSYN";
 inline constexpr size_t kNonceBytes = 32;
 inline constexpr size_t kKxPublicBytes = 32;  // crypto_kx_PUBLICKEYBYTES (static_assert in the .cpp)
@@ -73,6 +86,12 @@ inline constexpr size_t kMaxHelloBytes = 1024 * 1024;      // the whole HELLO fr
 enum class Role : uint8_t { kClient = 1, kServer = 2 };
 std::string_view role_name(Role role) noexcept;
 
+// The kinds of session (bits of the HELLO's `sessions`).
+enum class SessionKind : uint8_t { kMirror = 1, kControl = 2 };
+inline constexpr uint8_t kSessionBits = 0x3;  // every known kind
+inline constexpr uint8_t session_bit(SessionKind kind) noexcept { return static_cast<uint8_t>(kind); }
+std::string_view session_name(SessionKind kind) noexcept;
+
 // One mirrored channel: its name and the canonical text of a table holding just that channel.
 struct ChannelSchema {
   std::string name;
@@ -83,12 +102,16 @@ struct ChannelSchema {
 // The schemas of `channels` of `table` (all of them if `channels` is empty). Throws bus::Error
 // (kInvalidArgument) for a channel the table does not have.
 std::vector<ChannelSchema> channel_schemas(const bus::Table& table, const std::vector<std::string>& channels = {});
+// The schema of the local channel `local` of `table` under the wire name `wire` (a renamed channel).
+ChannelSchema channel_schema_as(const bus::Table& table, const std::string& local, const std::string& wire);
 
 struct Hello {
   uint16_t version = kProtocolVersion;
   Role role = Role::kClient;
+  uint8_t sessions = session_bit(SessionKind::kMirror);  // client: the one it asks for; server: those offered
   std::array<uint8_t, kNonceBytes> nonce{};
   std::array<uint8_t, kKxPublicBytes> kx_public{};
+  uint64_t bus_epoch = 0;  // the sender's bus segment (0: no bus)
   std::string ns;
   std::vector<ChannelSchema> channels;
   bool operator==(const Hello&) const = default;
@@ -119,10 +142,10 @@ struct SessionKeys {
 };
 
 enum class HandshakeStatus { kContinue, kDone, kFailed };
-enum class HandshakeFailure { kNone, kMalformed, kVersion, kRole, kAuth, kSchema, kUnexpected };
+enum class HandshakeFailure { kNone, kMalformed, kVersion, kRole, kAuth, kSession, kSchema, kUnexpected };
 
 struct HandshakeOptions {
-  bool check_schemas = true;  // compare_schemas() after authentication; a mismatch fails the handshake
+  bool check_schemas = true;  // compare_schemas() after authentication (mirror sessions); a mismatch fails
 };
 
 class Handshake {
@@ -147,6 +170,8 @@ class Handshake {
   Role role() const noexcept { return role_; }
   const Hello& local_hello() const noexcept { return local_; }
   const Hello& peer_hello() const noexcept { return peer_; }  // after the peer's HELLO was accepted
+  // The session agreed on (the client's kind), once kDone.
+  SessionKind session() const noexcept;
   // Throws bus::Error(kInvalidArgument) unless status() == kDone.
   const SessionKeys& keys() const;
 

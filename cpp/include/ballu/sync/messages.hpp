@@ -11,6 +11,11 @@
 //   PING    type 4 | i64 t_send                        sender's CLOCK_MONOTONIC
 //   PONG    type 5 | i64 t_send | i64 t_peer           the echoed t_send and the peer's clock at the echo:
 //           RTT = now − t_send; clock offset (peer − us) ≈ t_peer − (t_send + now) / 2 (NTP's estimate)
+// Control sessions (daemon.hpp) carry only these three:
+//   CONTROL       type 6 | bytes (at least 1)   a piece of the byte stream to or from the robot's agent
+//   CONTROL_ERROR type 7 | text                 the server's reason for ending the session (the agent's
+//                                               socket cannot be connected...), sent as its final message
+//   CONTROL_END   type 8                        the agent closed its end: nothing more will come (final)
 #pragma once
 
 #include <cstddef>
@@ -21,7 +26,9 @@
 
 namespace ballu::sync {
 
-enum class MsgType : uint8_t { kData = 1, kAck = 2, kResume = 3, kPing = 4, kPong = 5 };
+enum class MsgType : uint8_t {
+  kData = 1, kAck = 2, kResume = 3, kPing = 4, kPong = 5, kControl = 6, kControlError = 7, kControlEnd = 8
+};
 
 enum class MsgStatus : uint8_t { kOk = 0, kTruncated, kUnknownType, kBadLength, kBadCount };
 
@@ -62,6 +69,7 @@ struct Msg {
   uint64_t seq = 0;      // kAck: held up to; kResume: next wanted
   int64_t t_send = 0;    // kPing, kPong
   int64_t t_peer = 0;    // kPong
+  std::span<const std::byte> payload;  // kControl: the bytes; kControlError: the text
 };
 
 namespace detail {
@@ -115,6 +123,14 @@ inline void encode_pong(std::vector<std::byte>& out, int64_t t_send, int64_t t_p
   detail::put(out, t_peer);
 }
 
+// CONTROL (bytes) or CONTROL_ERROR (text): the type, then the bytes as they are.
+inline void encode_control(std::vector<std::byte>& out, MsgType type, std::span<const std::byte> bytes) {
+  out.clear();
+  out.reserve(1 + bytes.size());
+  detail::put(out, type);
+  out.insert(out.end(), bytes.begin(), bytes.end());
+}
+
 inline MsgStatus parse(std::span<const std::byte> m, Msg& out) noexcept {
   using detail::get;
   if (m.empty()) return MsgStatus::kTruncated;
@@ -157,6 +173,17 @@ inline MsgStatus parse(std::span<const std::byte> m, Msg& out) noexcept {
       out.type = MsgType::kPong;
       out.t_send = get<int64_t>(p);
       out.t_peer = get<int64_t>(p + 8);
+      return MsgStatus::kOk;
+    case static_cast<uint8_t>(MsgType::kControl):
+      if (n < 2) return MsgStatus::kTruncated;
+      [[fallthrough]];
+    case static_cast<uint8_t>(MsgType::kControlError):
+      out.type = static_cast<MsgType>(type);
+      out.payload = m.subspan(1);
+      return MsgStatus::kOk;
+    case static_cast<uint8_t>(MsgType::kControlEnd):
+      if (n != 1) return MsgStatus::kBadLength;
+      out.type = MsgType::kControlEnd;
       return MsgStatus::kOk;
     default:
       return MsgStatus::kUnknownType;

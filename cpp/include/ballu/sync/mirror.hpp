@@ -59,10 +59,15 @@ class Inbound {
  public:
   Inbound(const bus::Bus& bus, const std::string& channel, uint16_t id);  // claims the channel's writer
 
-  // Writes a DATA message's records; "" on success, else why it was refused (wrong kind or record size).
+  // Writes a DATA message's records (numbered first_seq + base() here); "" on success, else why it was
+  // refused (wrong kind or record size).
   std::string apply(const DataView& d);
-  uint64_t head() const noexcept { return head_; }  // the newest number held (0: none)
-  uint64_t next_wanted() const noexcept { return head_ + 1; }
+  uint64_t head() const noexcept { return head_; }  // the newest local number held (0: none)
+  // Local numbers are the sender's + base (epoch_store.hpp: a new base when the sender's bus was recreated).
+  uint64_t base() const noexcept { return base_; }
+  void set_base(uint64_t base) noexcept { base_ = base <= head_ ? base : head_; }
+  // The sender's number to resume from (RESUME): everything before it is here.
+  uint64_t next_wanted() const noexcept { return head_ - base_ + 1; }
   int64_t last_remote_t_ns() const noexcept { return last_t_; }  // the sender's publish time of the newest
   uint64_t records_received() const noexcept { return received_; }
   const std::string& name() const noexcept { return name_; }
@@ -73,6 +78,7 @@ class Inbound {
   bus::Writer writer_;
   bus::Kind kind_;
   uint64_t head_ = 0;
+  uint64_t base_ = 0;
   int64_t last_t_ = 0;
   uint64_t received_ = 0;
   std::vector<std::byte> recs_;

@@ -21,6 +21,7 @@
 #pragma once
 
 #include <array>
+#include <atomic>
 #include <cstddef>
 #include <cstdint>
 #include <memory>
@@ -53,8 +54,8 @@ class SecureChannel {
   explicit SecureChannel(const SessionKeys& keys);
   SecureChannel(const SecureChannel&) = delete;
   SecureChannel& operator=(const SecureChannel&) = delete;
-  SecureChannel(SecureChannel&&) noexcept = default;  // the moved-from channel is closed
-  SecureChannel& operator=(SecureChannel&&) noexcept = default;
+  SecureChannel(SecureChannel&& other) noexcept;  // the moved-from channel is closed
+  SecureChannel& operator=(SecureChannel&& other) noexcept;
   ~SecureChannel();
 
   // Our stream's header: the first frame to send after the handshake.
@@ -64,8 +65,11 @@ class SecureChannel {
   // Decrypts one received frame into `plaintext` (replaced). The first frame must be the peer's header.
   ChannelStatus open(std::span<const std::byte> frame, std::vector<std::byte>& plaintext);
 
-  // Why the last call failed ("" after a success).
-  const std::string& error() const noexcept { return error_; }
+  // Why the last call failed ("" after a success). seal() and open() may run in two threads at once (the
+  // daemon's sender and receiver threads): each keeps its own error, seal_error() / open_error().
+  const std::string& error() const noexcept { return last_was_seal_.load(std::memory_order_relaxed) ? tx_error_ : rx_error_; }
+  const std::string& seal_error() const noexcept { return tx_error_; }
+  const std::string& open_error() const noexcept { return rx_error_; }
   bool receive_closed() const noexcept { return rx_closed_; }
   bool send_closed() const noexcept { return tx_closed_; }
   uint64_t sealed() const noexcept { return sealed_; }
@@ -84,7 +88,8 @@ class SecureChannel {
   bool tx_closed_ = false;
   uint64_t sealed_ = 0;
   uint64_t opened_ = 0;
-  std::string error_;
+  std::string tx_error_, rx_error_;
+  std::atomic<bool> last_was_seal_{false};
 };
 
 }  // namespace ballu::sync
