@@ -139,7 +139,7 @@ if(BALLU_BUILD_TESTS)
     set_tests_properties(hw.${test} PROPERTIES TIMEOUT 300)
   endforeach()
   # One test program per part of the sync protocol (cpp/tests/sync/test_<part>.cpp).
-  foreach(test key frame handshake secure_channel fuzz messages mirror)
+  foreach(test key frame handshake secure_channel fuzz messages mirror daemon)
     add_executable(test_sync_${test} tests/sync/test_${test}.cpp)
     target_link_libraries(test_sync_${test} PRIVATE ballu_sync)
     target_include_directories(test_sync_${test} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
