@@ -213,6 +213,88 @@ def test_bad_addresses(text: str) -> None:
         parse_address(text, bind=False)
 
 
+# -- renamed channels ({FROM: TO}: the sender's FROM into the receiver's TO) ----------------------------------
+def table_with_robot_events(tmp_path: Path) -> Path:
+    """The project's channel table plus robot_events (events' schema) and a look-alike of another schema."""
+    doc = yaml.safe_load(CHANNELS.read_text())
+    chans = doc.get("channels", doc)
+    chans["robot_events"] = dict(chans["events"])
+    chans["robot_events_small"] = {**chans["events"], "capacity": 16}
+    path = tmp_path / "channels.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def test_a_renamed_channel_goes_to_the_daemon_both_ways(tmp_path: Path) -> None:
+    table_with_robot_events(tmp_path)
+    text = """\
+        channels: channels.yaml
+        sync:
+          role: ROLE
+          listen: 0.0.0.0:7447
+          connect: robot.local:7447
+          key_file: /k
+          up: [imu, {events: robot_events}]
+          down: [knee_cmd]
+        """
+    robot = load_sync(write(tmp_path, text.replace("ROLE", "robot")))
+    ws = load_sync(write(tmp_path, text.replace("ROLE", "workstation"), "ws.yaml"))
+    assert robot.up == ("imu", "events") and robot.sends == ("imu", "events")
+    assert ws.receives == ("imu", "events") and ws.recv_args() == ("imu", "events=robot_events")
+    assert robot.recv_args() == ("knee_cmd",)
+    out = {c["name"]: c for c in ws.to_daemon_dict()["channels"]}
+    assert (out["events"]["action"], out["events"]["local"]) == ("receive", "robot_events")
+    assert out["imu"]["local"] == "imu"
+    sent = {c["name"]: c for c in robot.to_daemon_dict()["channels"]}
+    assert sent["events"]["local"] == "events"  # the sender reads its own events
+    assert "events as robot_events" in ws.summary()
+    from ballu_rt.nodes.syncd import daemon_args
+
+    args = daemon_args(str(tmp_path / "ws.yaml"))
+    assert args[args.index("--recv") + 1] == "imu,events=robot_events"
+    args = daemon_args(str(tmp_path / "sync.yaml"))
+    assert args[args.index("--send") + 1] == "imu,events"
+
+
+@pytest.mark.parametrize(("up", "key", "words"), [
+    ("[{events: robot_events_small}]", "sync.up[0].events", "holds 256 records, 'robot_events_small' 16"),
+    ("[{events: knee_cmd}]", "sync.up[0].events", "is a stream channel, 'knee_cmd' a latest one"),
+    ("[{events: gps}]", "sync.up[0].events", "no channel named 'gps'"),
+    ("[{events: robot_events, imu: imu}]", "sync.up[0]", "one mapping {SENDER_NAME: RECEIVER_NAME}"),
+    ("[{events: robot_events}, robot_events]", "sync.up[1]", "'robot_events' receives two channels"),
+    ("[events, {events: robot_events}]", "sync.up[1]", "listed twice"),
+])
+def test_a_bad_rename_is_located(tmp_path: Path, up: str, key: str, words: str) -> None:
+    table_with_robot_events(tmp_path)
+    path = write(tmp_path, f"""\
+        channels: channels.yaml
+        sync:
+          role: robot
+          listen: 0.0.0.0:7447
+          key_file: /k
+          up: {up}
+        """)
+    with pytest.raises(ConfigError) as err:
+        load_sync(path)
+    assert err.value.path == str(path) and err.value.line == 6, str(err.value)
+    assert key in str(err.value) and words in str(err.value), str(err.value)
+
+
+def test_a_rename_onto_a_channel_the_host_sends_is_refused(tmp_path: Path) -> None:
+    table_with_robot_events(tmp_path)
+    path = write(tmp_path, """\
+        channels: channels.yaml
+        sync:
+          role: workstation
+          connect: robot.local:7447
+          key_file: /k
+          up: [{events: robot_events}]
+          down: [robot_events]
+        """)
+    with pytest.raises(ConfigError, match="sent by the workstation and would be written"):
+        load_sync(path)
+
+
 # -- fuzz ----------------------------------------------------------------------------------------------------
 NAMES = sorted(TABLE.channels())
 scalars = st.one_of(st.none(), st.booleans(), st.integers(), st.floats(), st.text(max_size=20))
@@ -221,7 +303,9 @@ anything = st.recursive(scalars, lambda inner: st.one_of(
                                                  max_size=4)), max_leaves=12)
 addresses = st.one_of(st.sampled_from(["0.0.0.0:7447", "robot.local:7447", "[::1]:1", "x:0", "1.2.3.4",
                                        ":1", "[::1]", "a_b:3"]), st.text(max_size=20), scalars)
-channel_lists = st.one_of(st.lists(st.one_of(st.sampled_from([*NAMES, "gps"]), scalars), max_size=5),
+renames = st.dictionaries(st.one_of(st.sampled_from([*NAMES, "gps"]), scalars),
+                          st.one_of(st.sampled_from([*NAMES, "gps"]), scalars), max_size=2)
+channel_lists = st.one_of(st.lists(st.one_of(st.sampled_from([*NAMES, "gps"]), renames, scalars), max_size=5),
                           anything)
 right_shape = st.fixed_dictionaries({}, optional={
     "role": st.one_of(st.sampled_from(["robot", "workstation", "both"]), scalars),
@@ -247,7 +331,11 @@ def check_located(document: object) -> None:
             load_sync(path, table=TABLE)
         except ConfigError as err:
             assert err.path == str(path) and err.line is not None, (str(err), text)
-        doc = parse_yaml(text, "fuzz.yaml")
+        try:
+            doc = parse_yaml(text, "fuzz.yaml")
+        except ConfigError as err:  # e.g. a mapping key YAML allows and a config does not (null)
+            assert err.path == "fuzz.yaml" and err.line is not None, (str(err), text)
+            return
         if hasattr(doc, "key_lines") and "sync" in doc:  # and as a launch file's section
             try:
                 parse_sync(doc["sync"], doc, "sync", TABLE, folder)

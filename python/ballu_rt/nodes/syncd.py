@@ -34,7 +34,7 @@ def daemon_args(path: str) -> list[str]:
     if cfg.sends:
         out += ["--send", ",".join(cfg.sends)]
     if cfg.receives:
-        out += ["--recv", ",".join(cfg.receives)]
+        out += ["--recv", ",".join(cfg.recv_args())]  # wire=local for a renamed channel
     if cfg.namespace and "BALLU_BUS" not in os.environ:
         out = ["-n", cfg.namespace, *out]
     return out

@@ -11,12 +11,16 @@ rest of the file), or a file of its own (``config/sync.yaml``) holds just that s
       key_file: /etc/ballu-rt/sync.key   # the pre-shared key (`ballu-rt sync keygen`); relative: to this file
       up: [imu, tof, joint_enc, servo_cmd, state, events, sensor_health]   # robot -> workstation
       down: [knee_cmd, teleop]                                             # workstation -> robot
+      # an entry {events: robot_events}: the robot's events written into the workstation's robot_events
       heartbeat_s: 0.2             # default 0.2; the peer is lost after PEER_TIMEOUT_HEARTBEATS of silence
       reconnect: {backoff_s: 0.2, backoff_max_s: 5.0}   # the defaults; doubled after each failed attempt
 
-Every channel is one of the channel table's; a channel goes one way. The same file may serve both hosts
-(both ``listen`` and ``connect`` given; ``role`` picks the one used). Every mistake is a ConfigError naming
-the file, the line and the key.
+Every channel is one of the channel table's; a channel goes one way. An entry ``{FROM: TO}`` renames it on
+the receiving host: the sender's channel FROM is written into the receiver's channel TO (``events`` has one
+writer per bus, the supervisor, so the robot's arrive on the workstation as ``robot_events``); both are
+channels of the table, with the same schema. The same file may serve both hosts (both ``listen`` and
+``connect`` given; ``role`` picks the one used). Every mistake is a ConfigError naming the file, the line and
+the key.
 
 ``SyncConfig.to_daemon_json()`` (``ballu-rt sync config FILE``) is what the daemon reads::
 
@@ -27,6 +31,7 @@ the file, the line and the key.
      "namespace": "robot",              # the bus to attach to; null: the daemon's -n
      "channels": [{"name": "imu", "direction": "up",      # up: robot -> workstation; down: the other way
                    "action": "send",    # this host's part: send (read the local bus) | receive (write it)
+                   "local": "imu",      # the channel on this host's bus (a receiver's rename: robot_events)
                    "kind": "stream", "capacity": 1024, "record_size": 40,
                    "fields": [{"name": "t_ns", "type": "int64", "offset": 0}, ...]}, ...],   # to compare
      "limits": {"heartbeat_s": 0.2, "peer_timeout_s": 1.0, "backoff_s": 0.2, "backoff_max_s": 5.0,
@@ -72,12 +77,17 @@ _LABEL = re.compile(r"(?!-)[A-Za-z0-9-]{1,63}(?<!-)")
 class SyncChannel:
     """One mirrored channel: its direction and what the daemon needs of the channel table to check the
     other side's (the handshake compares them channel by channel)."""
-    name: str
+    name: str                                    # the sender's channel (the name on the wire)
     direction: str                               # "up": robot -> workstation, "down": workstation -> robot
     kind: str                                    # "latest" | "stream"
     capacity: int                                # a stream's ring (0 for latest)
     record_size: int
     fields: tuple[tuple[str, str, int], ...]     # (name, "dtype[shape]", offset)
+    target: str = ""                             # the receiver's channel ("": the same name)
+
+    @property
+    def receiver_name(self) -> str:
+        return self.target or self.name
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,8 +126,18 @@ class SyncConfig:
 
     @property
     def receives(self) -> tuple[str, ...]:
-        """The channels this host receives and writes to its bus."""
+        """The channels this host receives (their names on the wire: the sender's) and writes to its bus."""
         return self.down if self.role == "robot" else self.up
+
+    @property
+    def received(self) -> tuple[SyncChannel, ...]:
+        direction = "down" if self.role == "robot" else "up"
+        return tuple(c for c in self.channels if c.direction == direction)
+
+    def recv_args(self) -> tuple[str, ...]:
+        """``ballu-syncd --recv`` items: ``name``, or ``wire=local`` for a renamed channel."""
+        return tuple(c.name if c.receiver_name == c.name else f"{c.name}={c.receiver_name}"
+                     for c in self.received)
 
     @property
     def peer_timeout_s(self) -> float:
@@ -127,8 +147,10 @@ class SyncConfig:
         """One line for ``up --check``."""
         host, port = self.address
         verb = "listens on" if self.role == "robot" else "connects to"
+        receives = [c.name if c.receiver_name == c.name else f"{c.name} as {c.receiver_name}"
+                    for c in self.received]
         return (f"{self.role}, {verb} {format_address(host, port)}, key {self.key_file}; sends "
-                f"{', '.join(self.sends) or 'nothing'}; receives {', '.join(self.receives) or 'nothing'}")
+                f"{', '.join(self.sends) or 'nothing'}; receives {', '.join(receives) or 'nothing'}")
 
     def to_daemon_dict(self, namespace: str | None = None) -> dict[str, Any]:
         """What ``ballu-syncd`` reads. ``namespace`` (else the launch file's, else null: the daemon's
@@ -145,7 +167,8 @@ class SyncConfig:
             "key_file": str(self.key_file),
             "namespace": namespace if namespace is not None else self.namespace,
             "channels": [{"name": c.name, "direction": c.direction,
-                          "action": "send" if c.name in sends else "receive", "kind": c.kind,
+                          "action": "send" if c.name in sends else "receive",
+                          "local": c.name if c.name in sends else c.receiver_name, "kind": c.kind,
                           "capacity": c.capacity, "record_size": c.record_size,
                           "fields": [{"name": n, "type": t, "offset": o} for n, t, o in c.fields]}
                          for c in self.channels],
@@ -211,23 +234,57 @@ def _number(doc: LocatedDict, key: str, default: float, maximum: float) -> float
     return float(value)
 
 
-def _channel_list(doc: LocatedDict, key: str, table: Any) -> list[str]:
+def _same_schema(table: Any, a: str, b: str) -> str:
+    """'' if channels a and b of the table have the same kind, capacity and fields, else the difference."""
+    ca, cb = table.channel(a), table.channel(b)
+    if ca.kind != cb.kind:
+        return f"{a!r} is a {ca.kind} channel, {b!r} a {cb.kind} one"
+    if ca.capacity != cb.capacity:
+        return f"{a!r} holds {ca.capacity} records, {b!r} {cb.capacity}"
+    fa = [(f.name, f.type_text, f.offset) for f in ca.fields]
+    fb = [(f.name, f.type_text, f.offset) for f in cb.fields]
+    if fa != fb:
+        return f"their fields differ ({', '.join(n + ' ' + t for n, t, _ in fa)} vs " \
+               f"{', '.join(n + ' ' + t for n, t, _ in fb)})"
+    return ""
+
+
+def _channel_list(doc: LocatedDict, key: str, table: Any) -> list[tuple[str, str, int]]:
+    """(sender's name, receiver's name, index in the list) of each entry: ``name`` or ``{from: to}``."""
     if key not in doc or doc[key] is None:
         return []
     value = doc[key]
     if not isinstance(value, LocatedList):
         raise doc.error(key, f"expected a list of channel names, got {type(value).__name__} {value!r}")
     known = set(table.channels())
-    out: list[str] = []
-    for i, name in enumerate(value):
+    out: list[tuple[str, str, int]] = []
+
+    def check_name(name: Any, where: Any, at: Any) -> str:
         if not isinstance(name, str):
-            raise value.error(i, f"expected a channel name, got {type(name).__name__} {name!r}")
+            raise where.error(at, f"expected a channel name, got {type(name).__name__} {name!r}")
         if name not in known:
-            raise value.error(i, f"no channel named {name!r} in the channel table {table.source} "
-                                 f"({', '.join(sorted(known))})")
-        if name in out:
+            raise where.error(at, f"no channel named {name!r} in the channel table {table.source} "
+                                  f"({', '.join(sorted(known))})")
+        return name
+
+    for i, item in enumerate(value):
+        if isinstance(item, LocatedDict):
+            if len(item) != 1:
+                raise value.error(i, "a renamed channel is one mapping {SENDER_NAME: RECEIVER_NAME}, e.g. "
+                                     f"{{events: robot_events}}, got {len(item)} keys")
+            (name, target), = item.items()
+            check_name(name, value, i)
+            check_name(target, item, name)
+            if target != name and (why := _same_schema(table, name, target)):
+                raise item.error(name, f"cannot receive {name!r} into {target!r}: {why}")
+        else:
+            name = check_name(item, value, i)
+            target = name
+        if any(name == n for n, _, _ in out):
             raise value.error(i, f"channel {name!r} is listed twice")
-        out.append(name)
+        if any(target == t for _, t, _ in out):
+            raise value.error(i, f"channel {target!r} receives two channels")
+        out.append((name, target, i))
     return out
 
 
@@ -272,11 +329,20 @@ def parse_sync(section: Any, parent: LocatedDict, key: str, table: Any, base_dir
         raise section.error("key_file", f"cannot expand {key_text.split('/')[0]!r}: no such user's home "
                                         "folder") from None
     up, down = _channel_list(section, "up", table), _channel_list(section, "down", table)
-    for i, name in enumerate(down):
-        if name in up:
-            line = section["up"].item_lines[up.index(name)]
+    up_names = [n for n, _, _ in up]
+    for name, _, i in down:
+        if name in up_names:
+            line = section["up"].item_lines[up[up_names.index(name)][2]]
             raise section["down"].error(i, f"channel {name!r} is in up too (line {line}): a channel is "
                                            "mirrored one way, up (robot -> workstation) or down")
+    # On each host a channel is either read (sent) or written (received), not both.
+    for host, sent, received, where in (("robot", up, down, "down"), ("workstation", down, up, "up")):
+        reads = {n for n, _, _ in sent}
+        for name, target, i in received:
+            if target != name and target in reads:
+                raise section[where].error(i, f"channel {target!r} is sent by the {host} and would be "
+                                              f"written by what it receives of {name!r}: pick another "
+                                              "channel")
     if not up and not down:
         raise section.error(None, "nothing to mirror: list channels in 'up' (robot -> workstation) and/or "
                                   "'down' (workstation -> robot)")
@@ -294,10 +360,11 @@ def parse_sync(section: Any, parent: LocatedDict, key: str, table: Any, base_dir
                            f"backoff_max_s ({backoff_max:g}) must be >= backoff_s ({backoff:g})")
     channels = []
     for direction, names in (("up", up), ("down", down)):
-        for name in names:
+        for name, target, _ in names:
             info = table.channel(name)
             channels.append(SyncChannel(name, direction, info.kind, info.capacity, info.record_size,
-                                        tuple((f.name, f.type_text, f.offset) for f in info.fields)))
+                                        tuple((f.name, f.type_text, f.offset) for f in info.fields),
+                                        target="" if target == name else target))
     return SyncConfig(role=role, listen=listen, connect=connect, key_file=key_file,
                       channels=tuple(channels), heartbeat_s=heartbeat, backoff_s=backoff,
                       backoff_max_s=backoff_max, namespace=namespace, path=parent.path,
