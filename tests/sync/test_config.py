@@ -213,7 +213,7 @@ def test_bad_addresses(text: str) -> None:
         parse_address(text, bind=False)
 
 
-# -- renamed channels ({FROM: TO}: the sender's FROM into the receiver's TO) ----------------------------------
+# -- renamed channels ({FROM: TO}: the sender's FROM into the receiver's TO) --------------------------------
 def table_with_robot_events(tmp_path: Path) -> Path:
     """The project's channel table plus robot_events (events' schema) and a look-alike of another schema."""
     doc = yaml.safe_load(CHANNELS.read_text())
