@@ -79,6 +79,7 @@ def hosts(tmp_path):
             h.proc.kill()
             h.proc.wait()
         Bus.remove(h.ns)
+        Path(f"/dev/shm/ballu-sync.{h.ns}.sync.epochs").unlink(missing_ok=True)  # epoch_store.hpp
 
 
 def start_pair(tmp_path, robot, ws, port, key, ws_key=None):

@@ -133,6 +133,7 @@ class Plane {
     for (auto& [wire, schema] : by_wire) schemas.push_back(std::move(schema));
     epoch = bus_epoch(*b_);
     if (!cfg.recv.empty()) {
+      EpochStore::remove_orphans();
       epochs = EpochStore(cfg.epoch_file.empty() ? EpochStore::default_path(cfg.ns, cfg.name) : cfg.epoch_file, epoch);
     }
     if (b_->table().find("node_" + cfg.name)) hb_w_.emplace(b_->writer("node_" + cfg.name));

@@ -3,6 +3,9 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <dirent.h>
+#include <sys/stat.h>
+
 #include <cerrno>
 #include <cstdio>
 #include <fstream>
@@ -74,6 +77,26 @@ std::string EpochStore::put(const std::string& channel, Entry entry) {
   ::close(fd);
   if (std::rename(tmp.c_str(), path_.c_str()) != 0) return "cannot rename " + tmp + ": " + errno_text(errno);
   return "";
+}
+
+void EpochStore::remove_orphans() {
+  DIR* d = ::opendir("/dev/shm");
+  if (d == nullptr) return;
+  const std::string prefix = "ballu-sync.", suffix = ".epochs";
+  while (const dirent* e = ::readdir(d)) {
+    const std::string name = e->d_name;
+    if (name.size() <= prefix.size() + suffix.size() || name.compare(0, prefix.size(), prefix) != 0 ||
+        name.compare(name.size() - suffix.size(), suffix.size(), suffix) != 0) {
+      continue;
+    }
+    const std::string rest = name.substr(prefix.size());  // <ns>.<name>.epochs: a namespace has no '.'
+    const std::string ns = rest.substr(0, rest.find('.'));
+    struct stat st{};
+    if (!ns.empty() && ::stat(bus::Segment::path(ns).c_str(), &st) != 0 && errno == ENOENT) {
+      ::unlink(("/dev/shm/" + name).c_str());
+    }
+  }
+  ::closedir(d);
 }
 
 std::string EpochStore::default_path(const std::string& ns, const std::string& name) {

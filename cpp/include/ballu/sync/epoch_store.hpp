@@ -11,7 +11,8 @@
 // numbers keep growing, as every reader of the channel expects (a stream reader's position, "lost" counts).
 // EpochStore keeps (sender epoch, base) per received channel in a small file next to the receiver's bus
 // (/dev/shm/ballu-sync.<ns>.<name>.epochs), so a restarted receiver daemon still maps the numbers right; the
-// file is bound to the receiver's own bus epoch, so a recreated receiving bus starts afresh (base 0).
+// file is bound to the receiver's own bus epoch, so a recreated receiving bus starts afresh (base 0); the files
+// of buses that are gone are removed by the next daemon that opens a store (remove_orphans()).
 #pragma once
 
 #include <cstdint>
@@ -46,6 +47,8 @@ class EpochStore {
 
   // /dev/shm/ballu-sync.<ns>.<name>.epochs
   static std::string default_path(const std::string& ns, const std::string& name);
+  // Removes the /dev/shm/ballu-sync.<ns>.*.epochs files whose bus /dev/shm/ballu.<ns> no longer exists.
+  static void remove_orphans();
 
  private:
   std::string path_;
