@@ -147,4 +147,12 @@ if(BALLU_BUILD_TESTS)
     add_test(NAME sync.${test} COMMAND test_sync_${test})
     set_tests_properties(sync.${test} PROPERTIES TIMEOUT 300)
   endforeach()
+  # The ballu-syncd program, two processes with traffic (under TSan in the sanitizer build: a race fails it).
+  add_executable(test_sync_syncd_process tests/sync/test_syncd_process.cpp)
+  target_link_libraries(test_sync_syncd_process PRIVATE ballu_sync)
+  target_include_directories(test_sync_syncd_process PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
+  add_dependencies(test_sync_syncd_process ballu-syncd)
+  add_test(NAME sync.syncd_process COMMAND test_sync_syncd_process)
+  set_tests_properties(sync.syncd_process PROPERTIES TIMEOUT 120 ENVIRONMENT
+                       "BALLU_SYNCD=$<TARGET_FILE:ballu-syncd>;TSAN_OPTIONS=halt_on_error=1;ASAN_OPTIONS=halt_on_error=1")
 endif()

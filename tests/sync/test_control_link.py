@@ -129,7 +129,7 @@ def test_round_trips_and_the_agents_close(control) -> None:
         with pytest.raises(TimeoutError):
             idle.recv(0.2)
         assert 0.15 < time.monotonic() - t0 < 2.0
-    assert "control session started" in d.output()
+    assert "control session ended" not in d.output()  # only unusual ends are logged
 
 
 def test_two_links_at_once(control) -> None:

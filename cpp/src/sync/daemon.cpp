@@ -556,6 +556,9 @@ class ControlRelay {
     if (agent_ >= 0) ::close(agent_);
   }
 
+  // After run(): the client or the agent closed (not an error).
+  bool ended_normally() const noexcept { return normal_; }
+
   std::string run() {
     set_keepalive(fd_, 5, 2, 5);
     if (!send_frame(ch_.header())) return "send failed (header): " + errno_text(errno);
@@ -578,7 +581,10 @@ class ControlRelay {
       if (p[0].revents != 0) {
         const ssize_t n = ::recv(fd_, buf.data(), buf.size(), 0);
         if (n < 0 && errno == EINTR) continue;
-        if (n == 0) return "the client closed the connection";
+        if (n == 0) {
+          normal_ = true;
+          return "the client closed the connection";
+        }
         if (n < 0) return "receive failed: " + errno_text(errno);
         if (reader_.push({buf.data(), static_cast<size_t>(n)}) != FrameStatus::kOk) return "refused: " + reader_.error();
         if (std::string why; !drain(why)) return why;
@@ -589,6 +595,7 @@ class ControlRelay {
         if (n <= 0) {  // the agent closed its end (or its socket broke): nothing more will come
           const std::string why = n == 0 ? "the agent closed its end" : "the agent's socket failed: " + errno_text(errno);
           if (n == 0) {
+            normal_ = true;
             msg.assign(1, static_cast<std::byte>(MsgType::kControlEnd));
           } else {
             encode_control(msg, MsgType::kControlError, std::span(reinterpret_cast<const std::byte*>(why.data()), why.size()));
@@ -671,6 +678,7 @@ class ControlRelay {
       }
       if (m.type == MsgType::kControlEnd) {
         why = "the client ended the session";
+        normal_ = true;
         return false;
       }
       if (m.type != MsgType::kControl) {
@@ -686,6 +694,7 @@ class ControlRelay {
       }
       if (st == ChannelStatus::kFinal) {
         why = "the client ended the session";
+        normal_ = true;
         return false;
       }
     }
@@ -699,6 +708,7 @@ class ControlRelay {
   const std::atomic<bool>& stop_;
   int agent_ = -1;
   bool have_header_ = false;
+  bool normal_ = false;
   std::vector<std::byte> sealed_;
 };
 
@@ -842,11 +852,7 @@ class Daemon {
     const int64_t now = bus::monotonic_ns();
     if (now < next_attach_ns_) return;
     next_attach_ns_ = now + 200'000'000;
-    std::unique_ptr<Plane> fresh;
-    {
-      std::lock_guard lock(plane_mutex_);
-      plane_.reset();  // release the old bus (its writers, our attachment) first
-    }
+    std::unique_ptr<Plane> fresh;  // the old plane stays until then: its HELLO (the same schemas) is served
     try {
       fresh = std::make_unique<Plane>(cfg_, stats_);
     } catch (const bus::Error& e) {
@@ -854,8 +860,13 @@ class Daemon {
       return;
     }
     say(cfg_, "attached to the new bus '%s'", cfg_.ns.c_str());
-    std::lock_guard lock(plane_mutex_);
-    plane_ = std::move(fresh);
+    std::unique_ptr<Plane> old;
+    {
+      std::lock_guard lock(plane_mutex_);
+      old = std::move(plane_);
+      plane_ = std::move(fresh);
+    }
+    old.reset();  // its reporter thread is joined outside the lock
   }
 
   void serve_connection(int fd) {
@@ -871,9 +882,9 @@ class Daemon {
     }
     if (hs.session() == SessionKind::kControl) {
       ControlRelay relay(cfg_, fd, std::move(*channel), std::move(reader), stop_);
-      say(cfg_, "control session started");
       why = relay.run();
-      if (!stop_.load()) say(cfg_, "control session ended: %s", why.c_str());
+      // A CLI command is a session: only the unusual ends are worth a line.
+      if (!stop_.load() && !relay.ended_normally()) say(cfg_, "control session ended: %s", why.c_str());
       return;
     }
     // A mirror session: the newest wins. Ask the running one to end, then wait for it.
