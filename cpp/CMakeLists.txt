@@ -73,6 +73,9 @@ add_library(ballu_sync STATIC
   src/sync/secure_channel.cpp
   src/sync/mirror.cpp
   src/sync/daemon.cpp
+  src/sync/socket_io.cpp
+  src/sync/control_client.cpp
+  src/sync/epoch_store.cpp
 )
 target_include_directories(ballu_sync PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(ballu_sync PUBLIC ballu_bus ballu_warnings)
@@ -108,8 +111,9 @@ target_link_libraries(ballu_bus_stress PRIVATE ballu_bus)
 if(BALLU_BUILD_PYTHON)
   find_package(Python REQUIRED COMPONENTS Interpreter Development.Module)
   find_package(pybind11 CONFIG REQUIRED)
-  pybind11_add_module(_core bindings/module.cpp bindings/bus_bindings.cpp bindings/hw_bindings.cpp)
-  target_link_libraries(_core PRIVATE ballu_onboard ballu_hw ballu_bus ballu_warnings)
+  pybind11_add_module(_core bindings/module.cpp bindings/bus_bindings.cpp bindings/hw_bindings.cpp
+                      bindings/sync_bindings.cpp)
+  target_link_libraries(_core PRIVATE ballu_onboard ballu_hw ballu_sync ballu_bus ballu_warnings)
   install(TARGETS _core LIBRARY DESTINATION ballu_rt)
   install(TARGETS ballu_bus_stress ballu-syncd RUNTIME DESTINATION ballu_rt/bin)
   if(BALLU_HAVE_BENCH)
@@ -136,11 +140,19 @@ if(BALLU_BUILD_TESTS)
     set_tests_properties(hw.${test} PROPERTIES TIMEOUT 300)
   endforeach()
   # One test program per part of the sync protocol (cpp/tests/sync/test_<part>.cpp).
-  foreach(test key frame handshake secure_channel fuzz messages mirror)
+  foreach(test key frame handshake secure_channel fuzz messages mirror daemon)
     add_executable(test_sync_${test} tests/sync/test_${test}.cpp)
     target_link_libraries(test_sync_${test} PRIVATE ballu_sync)
     target_include_directories(test_sync_${test} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
     add_test(NAME sync.${test} COMMAND test_sync_${test})
     set_tests_properties(sync.${test} PROPERTIES TIMEOUT 300)
   endforeach()
+  # The ballu-syncd program, two processes with traffic (under TSan in the sanitizer build: a race fails it).
+  add_executable(test_sync_syncd_process tests/sync/test_syncd_process.cpp)
+  target_link_libraries(test_sync_syncd_process PRIVATE ballu_sync)
+  target_include_directories(test_sync_syncd_process PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
+  add_dependencies(test_sync_syncd_process ballu-syncd)
+  add_test(NAME sync.syncd_process COMMAND test_sync_syncd_process)
+  set_tests_properties(sync.syncd_process PROPERTIES TIMEOUT 120 ENVIRONMENT
+                       "BALLU_SYNCD=$<TARGET_FILE:ballu-syncd>;TSAN_OPTIONS=halt_on_error=1;ASAN_OPTIONS=halt_on_error=1")
 endif()
