@@ -146,7 +146,7 @@ def test_a_wrong_key_is_refused_and_nothing_runs(tmp_path: Path, robot: Robot) -
     loose.write_text(secrets.token_hex(32) + "\n")
     loose.chmod(0o644)
     res = robot.cli("status", key=loose, check=False)
-    assert res.returncode != 0 and "0600" in res.stderr, res.stderr
+    assert res.returncode != 0 and "mode: 0644" in res.stderr and "chmod 600" in res.stderr, res.stderr
     nobody = subprocess.run([sys.executable, "-m", "ballu_rt.cli", "status", "--host",
                              f"127.0.0.1:{free_port()}", "--key", str(robot.key)],
                             capture_output=True, text=True, timeout=60)

@@ -296,11 +296,11 @@ def _remote_status(args: argparse.Namespace) -> int:
 
 def _remote_stop(args: argparse.Namespace) -> int:
     with _agent(args) as robot:
-        replies = robot.forward("stop", args.namespace, replies=2, timeout_s=args.timeout)
+        namespace = _check(robot.forward("status", args.namespace)[0])["namespace"]
+        replies = robot.forward("stop", namespace, replies=2, timeout_s=args.timeout)
     for reply in replies:
         _check(reply)
-    print(f"stopped namespace {replies[0].get('namespace', args.namespace or '?')} on {args.host}"
-          if "namespace" in replies[0] else f"stopped the supervisor on {args.host}")
+    print(f"stopped namespace {namespace} on {args.host}")
     return 0
 
 

@@ -173,6 +173,11 @@ def child_env(cfg: LaunchConfig, spec: Any, namespace: str, run_dir: Path, durat
     """What the supervisor adds to a process's environment (before the launch file's own ``env``)."""
     env = {"BALLU_BUS": namespace, "BALLU_NODE": spec.name, "BALLU_RUN_DIR": str(run_dir),
            "BALLU_CLOCK": spec.clock, "BALLU_PORTS": spec.ports_json(), "PYTHONUNBUFFERED": "1"}
+    if cfg.config_dir is not None:  # `up --config-dir DIR`: the processes look for files there first too
+        from ballu_rt.config.paths import CONFIG_DIR_ENV
+
+        search = (str(cfg.config_dir), os.environ.get(CONFIG_DIR_ENV, ""))
+        env[CONFIG_DIR_ENV] = ":".join(p for p in search if p)
     if spec.rate_hz is not None:
         env["BALLU_RATE_HZ"] = repr(spec.rate_hz)
     if spec.lockstep_with:

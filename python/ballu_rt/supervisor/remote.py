@@ -118,7 +118,7 @@ class AgentClient:
         """One request and its reply, as the agent sent it (``ok`` may be false)."""
         try:
             self.transport.send((json.dumps({"cmd": cmd, **fields}) + "\n").encode())
-        except OSError as err:
+        except (OSError, RuntimeError) as err:  # RuntimeError: the link's LinkError
             raise RemoteError(f"{self.where}: the link closed ({err})") from None
         return self._receive(self.timeout_s if timeout_s is None else timeout_s)
 
@@ -147,8 +147,8 @@ class AgentClient:
                 data = self.transport.recv(left)
             except TimeoutError:
                 continue
-            except OSError as err:
-                raise RemoteError(f"{self.where}: the link failed ({err})") from None
+            except (OSError, RuntimeError) as err:  # RuntimeError: the link's LinkError
+                raise RemoteError(f"{self.where}: {err}") from None
             if not data:
                 raise RemoteError(f"{self.where}: the robot closed the connection")
             self._buffer += data

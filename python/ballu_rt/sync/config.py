@@ -374,8 +374,8 @@ def parse_sync(section: Any, parent: LocatedDict, key: str, table: Any, base_dir
 def load_sync(path: str | os.PathLike[str], table: Any = None) -> SyncConfig:
     """A sync file (``config/sync.yaml``: a ``sync:`` section, optionally ``channels:``, the channel table
     relative to the file) or a launch file with a ``sync:`` section (its ``channels``, its namespace; the
-    rest of it is left to ``ballu-rt up --check``). The channel table: ``table``, else the file's, else the
-    search path's (``ballu_rt.config.paths.channels_file``)."""
+    rest of it is left to ``ballu-rt up --check``). The channel table: ``table``, else the file's (relative
+    to it, else on the configuration search path), else the search path's (``paths.channels_file``)."""
     path = Path(path)
     doc = load_yaml(path)
     if not isinstance(doc, LocatedDict):
@@ -392,6 +392,13 @@ def load_sync(path: str | os.PathLike[str], table: Any = None) -> SyncConfig:
         if "channels" in doc:
             channels = doc.get_typed("channels", str)
             channels_path = base / channels
+            if not channels_path.is_file() and not Path(channels).is_absolute():
+                # a launch file run against another configuration folder (`ballu-rt up --config-dir`, the
+                # robot's agent): its supervisor puts that folder first on the search path of its processes
+                from ballu_rt.config.paths import config_dirs
+
+                found = [d / channels for d in config_dirs() if (d / channels).is_file()]
+                channels_path = found[0] if found else channels_path
             if not channels_path.is_file():
                 raise doc.error("channels", f"channel table not found: {channels_path}")
             table = ChannelTable.load(channels_path)
