@@ -28,6 +28,14 @@ records:
     step_p99_us: float64               # wall time spent inside step()
     overruns: int64                    # steps that ended after the next one was due
 
+  # A log-worthy event: a node's start, stop, fault, mode change (the `events` and `robot_events` channels).
+  event:
+    t_ns: int64
+    source_pid: int32
+    severity: uint8                    # 0 debug, 1 info, 2 warning, 3 error
+    code: uint16
+    text: "uint8[96]"                  # UTF-8, NUL-padded
+
   # The state contract (ballu_rt.state): what every state source publishes — the simulator's truth, the
   # on-board estimator, the camera tracker — and every controller reads. ballu_rt.state maps it to the
   # dissertation's Table 4.1 variables. World frame: x forward at the start, z up, origin on the floor; per
@@ -190,12 +198,14 @@ channels:
   events:
     kind: stream
     capacity: 256
-    fields:
-      t_ns: int64
-      source_pid: int32
-      severity: uint8                  # 0 debug, 1 info, 2 warning, 3 error
-      code: uint16
-      text: "uint8[96]"                # UTF-8, NUL-padded
+    record: event
+
+  # The robot's events on a workstation: the sync daemon writes what the robot's `events` carries here
+  # (`up: [{events: robot_events}]`), since this host's own `events` has its own writer, the supervisor.
+  robot_events:
+    kind: stream
+    capacity: 256
+    record: event
 
   # The operator's binary knee commands (teleop node: keyboard, or a script), as in the expert data.
   teleop:

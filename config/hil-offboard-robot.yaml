@@ -19,7 +19,7 @@ processes:
   sync:
     module: ballu_rt.nodes.syncd
     args: [--from, "{launch_file}"]   # the sync: section below
-    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info]
+    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info, events]
     writes: [knee_cmd, link]
   sensor_poller:
     module: ballu_rt.nodes.sensor_poller
@@ -46,6 +46,6 @@ sync:
   role: robot
   listen: 127.0.0.1:7447
   key_file: ~/.config/ballu-rt/sync.key   # `ballu-rt sync keygen --out ~/.config/ballu-rt/sync.key`
-  up: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info]
+  up: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info, {events: robot_events}]
   down: [knee_cmd]
   heartbeat_s: 0.1

@@ -14,12 +14,13 @@ processes:
     module: ballu_rt.nodes.syncd
     args: [--from, "{launch_file}"]   # the sync: section below
     reads: [knee_cmd]
-    writes: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info, link]
+    writes: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info, link, robot_events]
   logger:
     module: ballu_rt.nodes.logger
     rate_hz: 50
     args: [--out, "{run_dir}/log"]
-    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info, knee_cmd, link, events]
+    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info, knee_cmd, link, events,
+            robot_events]
   controller:
     module: ballu_rt.nodes.controller
     rate_hz: 100
@@ -36,6 +37,6 @@ sync:
   role: workstation
   connect: 127.0.0.1:7447
   key_file: ~/.config/ballu-rt/sync.key   # `ballu-rt sync keygen --out ~/.config/ballu-rt/sync.key`
-  up: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info]
+  up: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info, {events: robot_events}]
   down: [knee_cmd]
   heartbeat_s: 0.1

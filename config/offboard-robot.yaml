@@ -21,7 +21,7 @@ processes:
   sync:
     module: ballu_rt.nodes.syncd
     args: [--from, "{launch_file}"]   # the sync: section below
-    reads: [imu, tof, joint_enc, servo_cmd, sensor_health]
+    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, events]
     writes: [knee_cmd, teleop, link]
     rt_priority: 40
   sensor_poller:
@@ -43,6 +43,6 @@ sync:
   role: robot
   listen: 0.0.0.0:7447
   key_file: /etc/ballu-rt/sync.key
-  up: [imu, tof, joint_enc, servo_cmd, sensor_health]
+  up: [imu, tof, joint_enc, servo_cmd, sensor_health, {events: robot_events}]
   down: [knee_cmd, teleop]
   heartbeat_s: 0.1                  # the link is lost after 0.5 s of silence

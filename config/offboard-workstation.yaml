@@ -19,12 +19,12 @@ processes:
     module: ballu_rt.nodes.syncd
     args: [--from, "{launch_file}"]   # the sync: section below
     reads: [knee_cmd, teleop]
-    writes: [imu, tof, joint_enc, servo_cmd, sensor_health, link]
+    writes: [imu, tof, joint_enc, servo_cmd, sensor_health, link, robot_events]
   logger:
     module: ballu_rt.nodes.logger
     rate_hz: 50
     args: [--out, "{run_dir}/log", --rotate-s, "600"]
-    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, knee_cmd, state, teleop, link, events]
+    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, knee_cmd, state, teleop, link, events, robot_events]
     after: [sync]
   controller:
     module: ballu_rt.nodes.controller
@@ -42,6 +42,6 @@ sync:
   role: workstation
   connect: robot.local:7447
   key_file: ~/.config/ballu-rt/sync.key
-  up: [imu, tof, joint_enc, servo_cmd, sensor_health]
+  up: [imu, tof, joint_enc, servo_cmd, sensor_health, {events: robot_events}]
   down: [knee_cmd, teleop]
   heartbeat_s: 0.1

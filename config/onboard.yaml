@@ -24,7 +24,7 @@ processes:
   sync:
     module: ballu_rt.nodes.syncd
     args: [--from, "{launch_file}"]   # the sync: section below
-    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, state, knee_cmd]
+    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, state, knee_cmd, events]
     writes: [teleop, link]
     rt_priority: 40
   sensor_poller:
@@ -55,6 +55,6 @@ sync:
   role: robot
   listen: 0.0.0.0:7447
   key_file: /etc/ballu-rt/sync.key  # `sudo deploy/install.sh --keygen`; the workstation holds a copy
-  up: [imu, tof, joint_enc, servo_cmd, sensor_health, state, knee_cmd]
+  up: [imu, tof, joint_enc, servo_cmd, sensor_health, state, knee_cmd, {events: robot_events}]
   down: [teleop]
   heartbeat_s: 0.2

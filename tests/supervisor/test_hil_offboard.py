@@ -63,5 +63,11 @@ def test_the_robot_walks_with_its_controller_across_the_link(tmp_path, start_up)
     summary = json.loads((ws.run_dir / "summary.json").read_text())
     walk = summary["walk"]
     assert walk["mean_forward_speed_after_settle_m_per_s"] > 0.08, walk  # truth-fed: ≈ 0.13 m/s
+    # The robot's events (its supervisor's lines: its processes starting) arrive as robot_events.
+    from ballu_rt.bus.text import decode_text
+
+    texts = [decode_text(t) for t in log["robot_events"].records["text"]]
+    assert any("sim_bridge" in t for t in texts), texts[:10]  # a process only the robot runs
+    assert not any("sim_bridge" in decode_text(t) for t in log["events"].records["text"])
     link = log["link"].records
     assert bool(link["connected"][-1]) and link["rtt_ns"][-1] > 8e6  # the proxy's 2 × 5 ms are in the RTT

@@ -183,8 +183,14 @@ def workstation_launch(section: dict[str, Any], host: str, namespace: str, key_f
     from ballu_rt.sync.config import format_address
     from ballu_rt.sync.keys import default_key_path
 
-    up = [c["name"] for c in section["channels"] if c["direction"] == "up"]
-    down = [c["name"] for c in section["channels"] if c["direction"] == "down"]
+    def entry(c: dict[str, Any]) -> Any:  # a renamed channel stays renamed: {FROM: TO}
+        target = c.get("receiver", c["name"])
+        return c["name"] if target == c["name"] else {c["name"]: target}
+
+    up_entries = [entry(c) for c in section["channels"] if c["direction"] == "up"]
+    down_entries = [entry(c) for c in section["channels"] if c["direction"] == "down"]
+    up = [c.get("receiver", c["name"]) for c in section["channels"] if c["direction"] == "up"]  # written here
+    down = [c["name"] for c in section["channels"] if c["direction"] == "down"]  # read here
     key = (key_file.expanduser().resolve() if key_file is not None else default_key_path())
     channels = find_config_file("channels.yaml", "channel table")
     heartbeat = section.get("limits", {}).get("heartbeat_s", 0.2)
@@ -216,14 +222,14 @@ def workstation_launch(section: dict[str, Any], host: str, namespace: str, key_f
         "    module: ballu_rt.nodes.logger",
         "    rate_hz: 50",
         "    args: [--out, \"{run_dir}/log\"]",
-        f"    reads: {seq([*up, *down, 'link', 'events'])}",
+        f"    reads: {seq(list(dict.fromkeys([*up, *down, 'link', 'events'])))}",
         "    after: [sync]",
         "sync:",
         "  role: workstation",
         f"  connect: {format_address(host, int(section['port']))}",
         f"  key_file: {json.dumps(str(key))}",
-        f"  up: {seq(up)}",
-        f"  down: {seq(down)}",
+        f"  up: {json.dumps(up_entries)}",
+        f"  down: {json.dumps(down_entries)}",
         f"  heartbeat_s: {heartbeat!r}",
         "",
     ]

@@ -46,7 +46,10 @@ from ballu_rt.errors import BalluError
 from ballu_rt.node import heartbeat as hb
 from ballu_rt.node.node import Node, Tick
 from ballu_rt.node.ports import PORTS_ENV, Ports
-from ballu_rt.supervisor.config import EVENTS_CHANNEL
+from ballu_rt.supervisor.config import EVENTS_CHANNEL, REMOTE_EVENTS_CHANNEL
+
+#: Channels of event records: written to MCAP as foxglove.Log, read from the ring's oldest record.
+EVENT_CHANNELS = (EVENTS_CHANNEL, REMOTE_EVENTS_CHANNEL)
 
 log = logging.getLogger("ballu_rt.node")
 
@@ -127,7 +130,7 @@ class LoggerNode(Node):
             kind = self.bus.table.channel(name).kind
             dtype = self.bus.dtype(name)
             self.log.add_channel(name, dtype, {"kind": kind},
-                                 foxglove_log=name == EVENTS_CHANNEL and fits_foxglove_log(dtype),
+                                 foxglove_log=name in EVENT_CHANNELS and fits_foxglove_log(dtype),
                                  source_name=self._source_name)
             self.readers.append((name, self._reader(name, resume.get(name))))
         self.log.open()
@@ -210,7 +213,7 @@ class LoggerNode(Node):
         if last_logged is None:
             # The run's events from its beginning: the supervisor's first lines (and an early failure of a
             # node started beside this logger) come before the logger is up.
-            return self.bus.reader(name, start="oldest" if name == EVENTS_CHANNEL else "now")
+            return self.bus.reader(name, start="oldest" if name in EVENT_CHANNELS else "now")
         reader = self.bus.reader(name, start="oldest")
         first = int(reader.next_seq)
         gone = max(0, first - last_logged - 1)

@@ -278,7 +278,12 @@ def _sync_section(st: dict[str, Any]) -> dict[str, Any] | None:
         cfg = load_launch(st["config"], st.get("config_dir"))
     except (ConfigError, OSError, KeyError):
         return None
-    return None if cfg.sync is None else cfg.sync.to_daemon_dict(st.get("namespace"))
+    if cfg.sync is None:
+        return None
+    section = cfg.sync.to_daemon_dict(st.get("namespace"))
+    for entry, channel in zip(section["channels"], cfg.sync.channels, strict=True):
+        entry["receiver"] = channel.receiver_name  # where the receiving host writes it (a rename: {FROM: TO})
+    return section
 
 
 def _tail(text: str, lines: int) -> str:

@@ -53,6 +53,7 @@ from ballu_rt.sync.config import SyncConfig, parse_sync
 
 NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
 EVENTS_CHANNEL = "events"   # written by the supervisor unless a process or an outside writer claims it
+REMOTE_EVENTS_CHANNEL = "robot_events"  # the robot's events on a workstation, written by its sync daemon
 SUPERVISOR = "<supervisor>"
 CLOCKS = ("wall", "sim")
 # Placeholders allowed in args, command and env values; filled in when the run starts.
