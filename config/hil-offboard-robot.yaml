@@ -48,4 +48,5 @@ sync:
   key_file: ~/.config/ballu-rt/sync.key   # `ballu-rt sync keygen --out ~/.config/ballu-rt/sync.key`
   up: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info, {events: robot_events}]
   down: [knee_cmd]
+  heartbeats: [sensor_poller, servo_driver, sim_bridge]   # the robot's nodes' heartbeats, as robot_node_<name> there
   heartbeat_s: 0.1

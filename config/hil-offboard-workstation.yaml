@@ -20,7 +20,8 @@ processes:
     rate_hz: 50
     args: [--out, "{run_dir}/log"]
     reads: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info, knee_cmd, link, events,
-            robot_events]
+            robot_events,
+            robot_node_sensor_poller, robot_node_servo_driver, robot_node_sim_bridge]
   controller:
     module: ballu_rt.nodes.controller
     rate_hz: 100
@@ -39,4 +40,5 @@ sync:
   key_file: ~/.config/ballu-rt/sync.key   # `ballu-rt sync keygen --out ~/.config/ballu-rt/sync.key`
   up: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info, {events: robot_events}]
   down: [knee_cmd]
+  heartbeats: [sensor_poller, servo_driver, sim_bridge]   # the robot's nodes' heartbeats, here as robot_node_<name>
   heartbeat_s: 0.1

@@ -45,4 +45,5 @@ sync:
   key_file: /etc/ballu-rt/sync.key
   up: [imu, tof, joint_enc, servo_cmd, sensor_health, {events: robot_events}]
   down: [knee_cmd, teleop]
+  heartbeats: [sensor_poller, servo_driver]   # the robot's nodes' heartbeats, as robot_node_<name> there
   heartbeat_s: 0.1                  # the link is lost after 0.5 s of silence

@@ -24,7 +24,8 @@ processes:
     module: ballu_rt.nodes.logger
     rate_hz: 50
     args: [--out, "{run_dir}/log", --rotate-s, "600"]
-    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, knee_cmd, state, teleop, link, events, robot_events]
+    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, knee_cmd, state, teleop, link, events, robot_events,
+            robot_node_sensor_poller, robot_node_servo_driver]
     after: [sync]
   controller:
     module: ballu_rt.nodes.controller
@@ -44,4 +45,5 @@ sync:
   key_file: ~/.config/ballu-rt/sync.key
   up: [imu, tof, joint_enc, servo_cmd, sensor_health, {events: robot_events}]
   down: [knee_cmd, teleop]
+  heartbeats: [sensor_poller, servo_driver]   # the robot's nodes' heartbeats, here as robot_node_<name>
   heartbeat_s: 0.1

@@ -57,4 +57,5 @@ sync:
   key_file: /etc/ballu-rt/sync.key  # `sudo deploy/install.sh --keygen`; the workstation holds a copy
   up: [imu, tof, joint_enc, servo_cmd, sensor_health, state, knee_cmd, {events: robot_events}]
   down: [teleop]
+  heartbeats: [sensor_poller, servo_driver, controller]   # the robot's nodes' heartbeats, as robot_node_<name> there
   heartbeat_s: 0.2

@@ -362,3 +362,53 @@ def test_config_dir_is_where_relative_paths_and_the_placeholder_point(tmp_path: 
 def test_the_agents_socket_name_is_no_namespace(tmp_path: Path) -> None:
     err = error_of(tmp_path, GOOD.replace("namespace: test", "namespace: agent"))
     assert err.line == 1 and "reserved" in str(err)
+
+
+ROBOT_SYNC = """\
+namespace: rob
+channels: channels.yaml
+processes:
+  poller: {module: json.tool, writes: [imu]}
+  quiet: {command: [sleep, "5"], heartbeat: false}
+  sync: {module: json.tool, heartbeat: false, reads: [imu]}
+sync:
+  role: {role}
+  {address}
+  key_file: k.key
+  up: [imu]
+  heartbeats: {beats}
+"""
+
+
+def _sync_file(tmp_path: Path, role: str, beats: str) -> Path:
+    import shutil
+
+    shutil.copy(Path(__file__).resolve().parents[2] / "config" / "channels.yaml", tmp_path / "channels.yaml")
+    path = tmp_path / "launch.yaml"
+    address = "listen: 127.0.0.1:7447" if role == "robot" else "connect: robot.local:7447"
+    path.write_text(ROBOT_SYNC.replace("{role}", role).replace("{address}", address).replace("{beats}", beats))
+    return path
+
+
+def test_the_robots_heartbeats_are_mirrored_by_name(tmp_path: Path) -> None:
+    """``sync.heartbeats``: on the robot, processes with a heartbeat (node_<name> goes up); on a workstation
+    the bus gets robot_node_<name>, which its processes may read, written by the sync daemon."""
+    cfg = load_launch(_sync_file(tmp_path, "robot", "[poller]"))
+    assert cfg.sync is not None and cfg.sync.heartbeats == ("poller",)
+    [beat] = [c for c in cfg.sync.channels if c.name == "node_poller"]
+    assert beat.direction == "up" and beat.receiver_name == "robot_node_poller"
+    for beats, words in (("[nobody]", "'nobody' is not a process of this file"),
+                         ("[quiet]", "'quiet' has no heartbeat"), ("[Bad-Name]", "expected a process name"),
+                         ("[poller, poller]", "listed twice"), ("poller", "expected a list")):
+        with pytest.raises(ConfigError, match=words) as info:
+            load_launch(_sync_file(tmp_path, "robot", beats))
+        assert info.value.line >= 12, (beats, info.value)
+    ws = load_launch(_sync_file(tmp_path, "workstation", "[poller]").parent / "launch.yaml")
+    assert "robot_node_poller" in ws.bus_table().channels()
+    text = _sync_file(tmp_path, "workstation", "[poller]").read_text().replace(
+        "  sync: {module: json.tool, heartbeat: false, reads: [imu]}",
+        "  sync: {module: json.tool, heartbeat: false, writes: [imu]}\n"
+        "  logger: {module: json.tool, heartbeat: false, reads: [imu, robot_node_poller]}")
+    (tmp_path / "launch.yaml").write_text(text.replace("  poller: {module: json.tool, writes: [imu]}\n", ""))
+    assert load_launch(tmp_path / "launch.yaml").process("logger").reads["robot_node_poller"] == \
+        "robot_node_poller"

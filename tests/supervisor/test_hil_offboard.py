@@ -69,5 +69,9 @@ def test_the_robot_walks_with_its_controller_across_the_link(tmp_path, start_up)
     texts = [decode_text(t) for t in log["robot_events"].records["text"]]
     assert any("sim_bridge" in t for t in texts), texts[:10]  # a process only the robot runs
     assert not any("sim_bridge" in decode_text(t) for t in log["events"].records["text"])
+    # The robot's node heartbeats arrive as robot_node_<name>: the poller's, the bridge's, beating.
+    for name in ("sensor_poller", "servo_driver", "sim_bridge"):
+        beats = log[f"robot_node_{name}"].records
+        assert len(beats) > 10 and beats["pid"][-1] > 0 and beats["loops"][-1] > beats["loops"][0], name
     link = log["link"].records
     assert bool(link["connected"][-1]) and link["rtt_ns"][-1] > 8e6  # the proxy's 2 × 5 ms are in the RTT

@@ -187,10 +187,15 @@ def workstation_launch(section: dict[str, Any], host: str, namespace: str, key_f
         target = c.get("receiver", c["name"])
         return c["name"] if target == c["name"] else {c["name"]: target}
 
-    up_entries = [entry(c) for c in section["channels"] if c["direction"] == "up"]
-    down_entries = [entry(c) for c in section["channels"] if c["direction"] == "down"]
-    up = [c.get("receiver", c["name"]) for c in section["channels"] if c["direction"] == "up"]  # written here
-    down = [c["name"] for c in section["channels"] if c["direction"] == "down"]  # read here
+    from ballu_rt.node.heartbeat import heartbeat_channel, remote_heartbeat_channel
+
+    beats = list(section.get("heartbeats", []))
+    mirrored = [c for c in section["channels"] if c["name"] not in {heartbeat_channel(n) for n in beats}]
+    up_entries = [entry(c) for c in mirrored if c["direction"] == "up"]
+    down_entries = [entry(c) for c in mirrored if c["direction"] == "down"]
+    up = [c.get("receiver", c["name"]) for c in mirrored if c["direction"] == "up"]  # written here
+    down = [c["name"] for c in mirrored if c["direction"] == "down"]  # read here
+    beat_channels = [remote_heartbeat_channel(n) for n in beats]
     key = (key_file.expanduser().resolve() if key_file is not None else default_key_path())
     channels = find_config_file("channels.yaml", "channel table")
     heartbeat = section.get("limits", {}).get("heartbeat_s", 0.2)
@@ -222,7 +227,7 @@ def workstation_launch(section: dict[str, Any], host: str, namespace: str, key_f
         "    module: ballu_rt.nodes.logger",
         "    rate_hz: 50",
         "    args: [--out, \"{run_dir}/log\"]",
-        f"    reads: {seq(list(dict.fromkeys([*up, *down, 'link', 'events'])))}",
+        f"    reads: {seq(list(dict.fromkeys([*up, *down, 'link', 'events', *beat_channels])))}",
         "    after: [sync]",
         "sync:",
         "  role: workstation",
@@ -230,6 +235,7 @@ def workstation_launch(section: dict[str, Any], host: str, namespace: str, key_f
         f"  key_file: {json.dumps(str(key))}",
         f"  up: {json.dumps(up_entries)}",
         f"  down: {json.dumps(down_entries)}",
+        *([f"  heartbeats: {seq(beats)}"] if beats else []),
         f"  heartbeat_s: {heartbeat!r}",
         "",
     ]

@@ -197,11 +197,15 @@ def _status(args: argparse.Namespace) -> int:
 
     with _client(args.namespace) as client:
         st = _check(client.request("status"))
+    from ballu_rt.sync.status import format_remote_heartbeats, remote_heartbeats
+
     link = link_status(st["namespace"])
+    beats = remote_heartbeats(st["namespace"])
     if args.json:
-        print(json.dumps({**st, "link": link}, indent=2))
+        print(json.dumps({**st, "link": link, "remote_heartbeats": beats}, indent=2))
     else:
-        print(format_status(st) + (f"\n{format_link(link)}" if link else ""))
+        print(format_status(st) + (f"\n{format_link(link)}" if link else "")
+              + (f"\n{format_remote_heartbeats(beats)}" if beats else ""))
     return 0
 
 

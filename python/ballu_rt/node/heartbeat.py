@@ -12,6 +12,7 @@ from collections.abc import Iterable
 from typing import Any
 
 PREFIX = "node_"
+REMOTE_PREFIX = "robot_node_"  # a robot node's heartbeat on a workstation (the sync link mirrors it)
 
 # Node states published in the `state` field.
 SETUP, RUNNING, STOPPING = 0, 1, 2
@@ -23,6 +24,21 @@ RECORD = "heartbeat"
 def heartbeat_channel(node_name: str) -> str:
     """The bus channel that carries ``node_name``'s heartbeat."""
     return f"{PREFIX}{node_name}"
+
+
+def remote_heartbeat_channel(node_name: str) -> str:
+    """Where a workstation keeps the heartbeat of the robot's node ``node_name`` (mirrored by the sync link:
+    a launch file's ``sync.heartbeats``)."""
+    return f"{REMOTE_PREFIX}{node_name}"
+
+
+def with_remote_heartbeats(table: Any, node_names: Iterable[str]) -> Any:
+    """``table`` plus a ``robot_node_<name>`` heartbeat channel per robot node mirrored to this host."""
+    names = list(node_names)
+    if not names:
+        return table
+    return table.with_channels({remote_heartbeat_channel(n): heartbeat_channel_spec() for n in names},
+                               source=f"{table.source} + the robot's heartbeats")
 
 
 def heartbeat_channel_spec() -> dict[str, Any]:

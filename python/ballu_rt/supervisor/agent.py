@@ -283,6 +283,7 @@ def _sync_section(st: dict[str, Any]) -> dict[str, Any] | None:
     section = cfg.sync.to_daemon_dict(st.get("namespace"))
     for entry, channel in zip(section["channels"], cfg.sync.channels, strict=True):
         entry["receiver"] = channel.receiver_name  # where the receiving host writes it (a rename: {FROM: TO})
+    section["heartbeats"] = list(cfg.sync.heartbeats)  # their channels are in "channels" too (node_<name>)
     return section
 
 

@@ -174,9 +174,12 @@ class LaunchConfig:
 
     def bus_table(self) -> Any:
         """The table the run's bus is laid out from: the channel table plus a heartbeat channel per node."""
-        from ballu_rt.node.heartbeat import with_heartbeats
+        from ballu_rt.node.heartbeat import with_heartbeats, with_remote_heartbeats
 
-        return with_heartbeats(self.table, [p.name for p in self.processes if p.heartbeat])
+        table = with_heartbeats(self.table, [p.name for p in self.processes if p.heartbeat])
+        if self.sync is not None and self.sync.role == "workstation":  # the robot's, mirrored here
+            table = with_remote_heartbeats(table, self.sync.heartbeats)
+        return table
 
 
 def fill(template: str, subst: Mapping[str, str]) -> str:
@@ -565,6 +568,16 @@ def load_launch(path: str | Path, config_dir: str | Path | None = None) -> Launc
                 raise d.error("clock", f"unknown clock {defaults['clock']!r} (expected one of: "
                                        f"{', '.join(CLOCKS)})")
 
+    # The sync section first: a workstation's mirrored robot heartbeats (robot_node_<name>) are channels of
+    # this bus that its processes (the logger) may read.
+    sync = parse_sync(doc["sync"], doc, "sync", table, config_dir, namespace) if "sync" in doc else None
+    remote_beats: tuple[str, ...] = ()
+    if sync is not None and sync.role == "workstation" and sync.heartbeats and channels is not None:
+        from ballu_rt.node.heartbeat import remote_heartbeat_channel
+
+        remote_beats = tuple(remote_heartbeat_channel(n) for n in sync.heartbeats)
+        channels = channels | set(remote_beats)
+
     procs = doc["processes"]
     if not isinstance(procs, LocatedDict) or not procs:
         raise doc.error("processes", "expected a non-empty mapping of process name: description")
@@ -600,6 +613,8 @@ def load_launch(path: str | Path, config_dir: str | Path | None = None) -> Launc
                 raise _port_error(procs, spec, "writes", role,
                                   f"channel {ch!r} is listed in external_writers")
             writer_of[ch] = spec.name
+    for ch in remote_beats:  # written by the sync daemon, as it receives them
+        writer_of.setdefault(ch, "<sync>")
     if channels is not None and EVENTS_CHANNEL in channels and EVENTS_CHANNEL not in writer_of \
             and EVENTS_CHANNEL not in external:
         writer_of[EVENTS_CHANNEL] = SUPERVISOR  # the supervisor's own log lines (process starts, exits, ...)
@@ -642,7 +657,12 @@ def load_launch(path: str | Path, config_dir: str | Path | None = None) -> Launc
             after_stop.append(AfterStop(module, command, _str_list(item, "args", placeholders=True),
                                         _positive(item, "timeout_s", DEFAULT_AFTER_STOP_TIMEOUT_S)))
 
-    sync = parse_sync(doc["sync"], doc, "sync", table, config_dir, namespace) if "sync" in doc else None
+    if sync is not None and sync.role == "robot":
+        for i, name in enumerate(sync.heartbeats):
+            if name not in specs or not specs[name].heartbeat:
+                why = "has no heartbeat" if name in specs else "is not a process of this file"
+                raise doc["sync"]["heartbeats"].error(i, f"'{name}' {why}: only a process's heartbeat can be "
+                                                         f"mirrored (known: {', '.join(specs)})")
 
     return LaunchConfig(
         path=path.resolve(), namespace=namespace, channels_path=channels_path, table=table, clock=clock,

@@ -12,6 +12,8 @@ rest of the file), or a file of its own (``config/sync.yaml``) holds just that s
       up: [imu, tof, joint_enc, servo_cmd, state, events, sensor_health]   # robot -> workstation
       down: [knee_cmd, teleop]                                             # workstation -> robot
       # an entry {events: robot_events}: the robot's events written into the workstation's robot_events
+      heartbeats: [sensor_poller, servo_driver]   # the robot's nodes whose heartbeat goes up (node_<name>),
+                                   # kept on the workstation as robot_node_<name>: their rate, their age
       heartbeat_s: 0.2             # default 0.2; the peer is lost after PEER_TIMEOUT_HEARTBEATS of silence
       reconnect: {backoff_s: 0.2, backoff_max_s: 5.0}   # the defaults; doubled after each failed attempt
 
@@ -54,7 +56,8 @@ from ballu_rt.config import LocatedDict, LocatedList, load_yaml
 from ballu_rt.errors import ConfigError
 
 ROLES = ("robot", "workstation")
-SYNC_KEYS = frozenset({"role", "listen", "connect", "key_file", "up", "down", "heartbeat_s", "reconnect"})
+SYNC_KEYS = frozenset({"role", "listen", "connect", "key_file", "up", "down", "heartbeats", "heartbeat_s",
+                       "reconnect"})
 RECONNECT_KEYS = frozenset({"backoff_s", "backoff_max_s"})
 #: A file of its own: the section, and optionally the channel table it refers to (else the search path's).
 FILE_KEYS = frozenset({"sync", "channels", "description"})
@@ -70,6 +73,7 @@ PEER_TIMEOUT_HEARTBEATS = 5
 #: The version of the JSON ``to_daemon_json`` writes; the daemon refuses one it does not know.
 DAEMON_JSON_VERSION = 1
 
+_NODE = re.compile(r"[a-z][a-z0-9_]*")
 _LABEL = re.compile(r"(?!-)[A-Za-z0-9-]{1,63}(?<!-)")
 
 
@@ -101,6 +105,7 @@ class SyncConfig:
     backoff_s: float = DEFAULT_BACKOFF_S
     backoff_max_s: float = DEFAULT_BACKOFF_MAX_S
     namespace: str | None = None                 # the bus, when the section is part of a launch file
+    heartbeats: tuple[str, ...] = ()             # the robot's nodes whose heartbeats are mirrored up
     path: str = "<sync>"
     line: int = 0
 
@@ -288,6 +293,23 @@ def _channel_list(doc: LocatedDict, key: str, table: Any) -> list[tuple[str, str
     return out
 
 
+def _node_list(doc: LocatedDict, key: str) -> list[str]:
+    """``heartbeats: [NODE, ...]``: names of the robot's processes (the launch file checks they exist)."""
+    if key not in doc:
+        return []
+    value = doc[key]
+    if not isinstance(value, LocatedList):
+        raise doc.error(key, f"expected a list of the robot's process names, got {type(value).__name__}")
+    out: list[str] = []
+    for i, item in enumerate(value):
+        if not isinstance(item, str) or not _NODE.fullmatch(item):
+            raise value.error(i, f"expected a process name ({_NODE.pattern}), got {item!r}")
+        if item in out:
+            raise value.error(i, f"process {item!r} is listed twice")
+        out.append(item)
+    return out
+
+
 def _address(doc: LocatedDict, key: str, required: bool) -> tuple[str, int] | None:
     if key not in doc:
         if required:
@@ -343,7 +365,8 @@ def parse_sync(section: Any, parent: LocatedDict, key: str, table: Any, base_dir
                 raise section[where].error(i, f"channel {target!r} is sent by the {host} and would be "
                                               f"written by what it receives of {name!r}: pick another "
                                               "channel")
-    if not up and not down:
+    beats = _node_list(section, "heartbeats")
+    if not up and not down and not beats:
         raise section.error(None, "nothing to mirror: list channels in 'up' (robot -> workstation) and/or "
                                   "'down' (workstation -> robot)")
     heartbeat = _number(section, "heartbeat_s", DEFAULT_HEARTBEAT_S, MAX_HEARTBEAT_S)
@@ -365,9 +388,19 @@ def parse_sync(section: Any, parent: LocatedDict, key: str, table: Any, base_dir
             channels.append(SyncChannel(name, direction, info.kind, info.capacity, info.record_size,
                                         tuple((f.name, f.type_text, f.offset) for f in info.fields),
                                         target="" if target == name else target))
+    if beats:  # node_<name> of the robot's bus, written as robot_node_<name> on the workstation's
+        from ballu_rt.node import heartbeat as hb
+
+        beat_table = hb.with_remote_heartbeats(hb.with_heartbeats(table, beats), beats)
+        for name in beats:
+            info = beat_table.channel(hb.heartbeat_channel(name))
+            channels.append(SyncChannel(hb.heartbeat_channel(name), "up", info.kind, info.capacity,
+                                        info.record_size,
+                                        tuple((f.name, f.type_text, f.offset) for f in info.fields),
+                                        target=hb.remote_heartbeat_channel(name)))
     return SyncConfig(role=role, listen=listen, connect=connect, key_file=key_file,
-                      channels=tuple(channels), heartbeat_s=heartbeat, backoff_s=backoff,
-                      backoff_max_s=backoff_max, namespace=namespace, path=parent.path,
+                      channels=tuple(channels), heartbeats=tuple(beats), heartbeat_s=heartbeat,
+                      backoff_s=backoff, backoff_max_s=backoff_max, namespace=namespace, path=parent.path,
                       line=parent.key_lines.get(key, parent.line))
 
 
