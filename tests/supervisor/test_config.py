@@ -386,7 +386,8 @@ def _sync_file(tmp_path: Path, role: str, beats: str) -> Path:
     shutil.copy(Path(__file__).resolve().parents[2] / "config" / "channels.yaml", tmp_path / "channels.yaml")
     path = tmp_path / "launch.yaml"
     address = "listen: 127.0.0.1:7447" if role == "robot" else "connect: robot.local:7447"
-    path.write_text(ROBOT_SYNC.replace("{role}", role).replace("{address}", address).replace("{beats}", beats))
+    text = ROBOT_SYNC.replace("{role}", role).replace("{address}", address)
+    path.write_text(text.replace("{beats}", beats))
     return path
 
 
