@@ -12,6 +12,7 @@ from typing import Any
 from ballu_rt.config.cli_options import add_duration, add_host, add_namespace, add_out, add_quiet
 from ballu_rt.config.cli_types import non_negative_int, positive_float
 from ballu_rt.errors import BalluError
+from ballu_rt.sync import AGENT_PORT
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,13 +34,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--check", action="store_true", help="only validate the launch file and print the plan")
     p.add_argument("--no-progress", action="store_true", help="no progress bar for --duration")
     p.add_argument("--no-after-stop", action="store_true", help="skip the launch file's after_stop commands")
-    add_host(p, "; the file is sent, checked against the robot's files and started there in the background")
+    add_host(p, AGENT_PORT,
+             "; the file is sent, checked against the robot's files and started there in the background")
     add_quiet(p)
     p.set_defaults(func=_up)
 
     def with_namespace(parser: argparse.ArgumentParser) -> None:
         add_namespace(parser, "$BALLU_BUS, else the only supervisor running")
-        add_host(parser)
+        add_host(parser, AGENT_PORT)
         add_quiet(parser)
 
     p = sub.add_parser("status", help="processes of a running supervisor: pid, state, restarts, loop timing")

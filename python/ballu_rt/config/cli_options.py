@@ -166,13 +166,12 @@ def add_namespace(parser: argparse.ArgumentParser, default: str = "$BALLU_BUS", 
     return act
 
 
-def add_host(parser: argparse.ArgumentParser, what: str = "") -> argparse.Action:
+def add_host(parser: argparse.ArgumentParser, default_port: int, what: str = "") -> argparse.Action:
     """``--host ROBOT[:PORT]`` and ``--key FILE``: run the command on the robot, through the sync link to
-    its agent (``ballu_rt.supervisor.remote``), authenticated with the link's key."""
-    from ballu_rt.sync import AGENT_PORT
-
+    its agent (``ballu_rt.supervisor.remote``; ``default_port``: ``ballu_rt.sync.AGENT_PORT``),
+    authenticated with the link's key."""
     act = parser.add_argument("--host", metavar="ROBOT[:PORT]",
-                              help=f"{HELP['host']}{AGENT_PORT}){what}")
+                              help=f"{HELP['host']}{default_port}){what}")
     add_key(parser)
     return act
 
