@@ -88,7 +88,7 @@ def channels_file(tmp: Path) -> Path:
 class Link:
     """Two buses and two ballu-syncd between them (through a proxy when given)."""
 
-    def __init__(self, tmp: Path, proxy: dict[str, Any] | None = None) -> None:
+    def __init__(self, tmp: Path, proxy: dict[str, Any] | None = None, spin_us: int = 0) -> None:
         from ballu_rt.bus import Bus, ChannelTable
         from ballu_rt.bus.binaries import binary
 
@@ -110,7 +110,7 @@ class Link:
             target = self.proxy.address
         chans = ",".join(f"b{s}" for s in SIZES)
         exe = str(binary("ballu-syncd"))
-        common = ["--key", str(key), "--link-channel", "", "-q"]
+        common = ["--key", str(key), "--link-channel", "", "-q", "--spin-us", str(spin_us)]
         self.procs = [
             subprocess.Popen([exe, "-n", self.a_ns, "--listen", f"127.0.0.1:{port}", "--send", chans,
                               *common]),
@@ -303,6 +303,7 @@ def main() -> int:
     p.add_argument("-o", "--out", type=Path, default=REPO / "benchmarks" / "results" / "sync.json")
     p.add_argument("--quick", action="store_true", help="fewer samples (a smoke run)")
     p.add_argument("-q", "--quiet", action="store_true")
+    p.add_argument("--spin-us", type=int, default=0, help="ballu-syncd --spin-us: busy-wait before sleeping")
     a = p.parse_args()
     QUIET = a.quiet
     n = 200 if a.quick else 1000
@@ -311,9 +312,9 @@ def main() -> int:
     result: dict[str, Any] = {
         "machine": {"platform": platform.platform(), "cores": os.cpu_count(),
                     "python": platform.python_version()},
-        "samples": n, "period_s": period, "latency": {}, "throughput": {}, "cpu": {}}
+        "samples": n, "period_s": period, "spin_us": a.spin_us, "latency": {}, "throughput": {}, "cpu": {}}
     lat = result["latency"]
-    link = Link(tmp)
+    link = Link(tmp, spin_us=a.spin_us)
     try:
         for size in SIZES:
             lat[f"ballu-syncd loopback {size} B"] = sync_latency(link, size, n, period)
@@ -322,7 +323,7 @@ def main() -> int:
         result["cpu"]["ballu-syncd 1000 records/s"] = sync_cpu(link, 1000.0, 3.0 if a.quick else 10.0)
     finally:
         link.close()
-    link = Link(tmp, proxy={"delay_ms": 5, "jitter_ms": 3})
+    link = Link(tmp, proxy={"delay_ms": 5, "jitter_ms": 3}, spin_us=a.spin_us)
     try:
         for size in SIZES:
             lat[f"ballu-syncd proxy 5±3 ms {size} B"] = sync_latency(link, size, n // 2, period)

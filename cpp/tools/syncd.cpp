@@ -8,6 +8,7 @@
 //   --control-socket PATH  (--listen only) relay control sessions (`ballu-rt status --host`) to the robot's
 //               agent on this Unix stream socket; with no --send/--recv the daemon is control-only: no
 //               namespace needed, no bus, no heartbeat, no link record
+//   --spin-us N  busy-wait N µs for the next record before sleeping (sender and receiver threads; default 0)
 //   --heartbeat-s S  --link-timeout-s S  --backoff-s S  --backoff-max-s S  --link-channel CH  -q
 #include <unistd.h>
 
@@ -44,7 +45,7 @@ std::vector<std::string> split(const std::string& s) {
 
 [[noreturn]] void usage(const char* why) {
   std::fprintf(stderr, "ballu-syncd: error: %s\nusage: ballu-syncd [-n NS] [--name NAME] (--listen|--connect) HOST:PORT "
-                       "--key FILE [--send CH[=WIRE],...] [--recv CH[=LOCAL],...] [--control-socket PATH] [--heartbeat-s S] "
+                       "--key FILE [--send CH[=WIRE],...] [--recv CH[=LOCAL],...] [--control-socket PATH] [--spin-us N] [--heartbeat-s S] "
                        "[--link-timeout-s S] [--backoff-s S] [--backoff-max-s S] [--link-channel CH] [-q]\n", why);
   std::exit(2);
 }
@@ -103,6 +104,12 @@ int main(int argc, char** argv) {
       cfg.recv = routes(value(), true);
     } else if (a == "--control-socket") {
       cfg.control_socket = value();
+    } else if (a == "--spin-us") {
+      const char* v = value();
+      char* end = nullptr;
+      const long n = std::strtol(v, &end, 10);
+      if (end == v || *end != '\0' || n < 0 || n > 100'000) usage("--spin-us needs a number of µs, 0..100000");
+      cfg.spin_us = static_cast<int>(n);
     } else if (a == "--heartbeat-s") {
       cfg.heartbeat_s = positive("--heartbeat-s", value());
     } else if (a == "--link-timeout-s") {

@@ -297,7 +297,7 @@ class Session {
       }
       std::this_thread::sleep_for(std::chrono::milliseconds(5));
     }
-    end(stop_.load() ? "stopping" : why_);
+    if (stop_.load()) end("stopping");  // else why_ was set by whoever ended the session
     ::shutdown(fd_, SHUT_RDWR);
     rx.join();
     for (auto& t : tx) t.join();
@@ -380,6 +380,16 @@ class Session {
         if (!send_message(msg)) return;
         continue;
       }
+      if (cfg_.spin_us > 0) {  // a short busy wait first (DaemonConfig::spin_us)
+        const int64_t until = bus::monotonic_ns() + int64_t{cfg_.spin_us} * 1000;
+        bool ready = false;
+        while (!(ready = ob.ready()) && bus::monotonic_ns() < until && alive_.load()) {
+#if defined(__x86_64__) || defined(__i386__)
+          __builtin_ia32_pause();
+#endif
+        }
+        if (ready) continue;
+      }
       ob.wait(bus::monotonic_ns() + 20'000'000);
     }
   }
@@ -406,7 +416,16 @@ class Session {
         continue;
       }
       first = false;
-      const ssize_t n = ::recv(fd_, buf.data(), buf.size(), 0);
+      ssize_t n = -1;
+      if (cfg_.spin_us > 0) {  // a short busy wait on the socket first (DaemonConfig::spin_us)
+        const int64_t until = bus::monotonic_ns() + int64_t{cfg_.spin_us} * 1000;
+        do {
+          n = ::recv(fd_, buf.data(), buf.size(), MSG_DONTWAIT);
+        } while (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK) && bus::monotonic_ns() < until && alive_.load());
+        if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) n = ::recv(fd_, buf.data(), buf.size(), 0);
+      } else {
+        n = ::recv(fd_, buf.data(), buf.size(), 0);
+      }
       if (n < 0 && errno == EINTR) continue;
       if (n <= 0) {
         end(n == 0 ? (reader.truncated_at_eof() ? "the peer closed mid-frame (truncated frame)" : "the peer closed the connection")

@@ -64,6 +64,11 @@ void Outbound::wait(int64_t deadline_ns) {
   }
 }
 
+bool Outbound::ready() const {
+  if (latest_) return latest_->has_new();
+  return stream_->available() > 0;
+}
+
 uint64_t Outbound::lost_here() const noexcept { return stream_ ? stream_->lost() : 0; }
 
 Inbound::Inbound(const bus::Bus& b, const std::string& channel, uint16_t id)

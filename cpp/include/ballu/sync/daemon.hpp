@@ -80,6 +80,10 @@ struct DaemonConfig {
   double link_timeout_s = 1.0;
   double backoff_s = 0.2, backoff_max_s = 5.0;
   double handshake_timeout_s = 5.0;
+  // Busy-wait this long (µs) for the next record before sleeping, in each sender thread (on its channel) and
+  // in the receiver thread (on the socket): saves a wake-up when records come closer together than this, at
+  // the price of that much CPU after every record. 0: sleep at once.
+  int spin_us = 0;
   std::string link_channel = "link";  // "" : no link record
   bool quiet = false;
 };

@@ -125,10 +125,9 @@ inline void encode_pong(std::vector<std::byte>& out, int64_t t_send, int64_t t_p
 
 // CONTROL (bytes) or CONTROL_ERROR (text): the type, then the bytes as they are.
 inline void encode_control(std::vector<std::byte>& out, MsgType type, std::span<const std::byte> bytes) {
-  out.clear();
-  out.reserve(1 + bytes.size());
-  detail::put(out, type);
-  out.insert(out.end(), bytes.begin(), bytes.end());
+  out.resize(1 + bytes.size());  // sized first: GCC 12's -Wstringop-overflow misreads insert-after-put here
+  out[0] = static_cast<std::byte>(type);
+  if (!bytes.empty()) std::memcpy(out.data() + 1, bytes.data(), bytes.size());
 }
 
 inline MsgStatus parse(std::span<const std::byte> m, Msg& out) noexcept {

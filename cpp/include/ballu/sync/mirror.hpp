@@ -34,6 +34,8 @@ class Outbound {
   void resume(uint64_t next_seq);
   // Blocks until something new may be there (or the deadline, CLOCK_MONOTONIC ns).
   void wait(int64_t deadline_ns);
+  // Whether poll() may have something: a cheap check, for a short busy wait before wait().
+  bool ready() const;
 
   uint16_t id() const noexcept { return id_; }
   const std::string& name() const noexcept { return name_; }
