@@ -5,6 +5,7 @@
 #include <linux/sockios.h>
 #include <sys/ioctl.h>
 #include <sys/socket.h>
+#include <sys/time.h>
 #include <sys/un.h>
 #include <unistd.h>
 
@@ -580,6 +581,7 @@ class ControlRelay {
 
   std::string run() {
     set_keepalive(fd_, 5, 2, 5);
+    send_timeout(fd_);
     if (!send_frame(ch_.header())) return "send failed (header): " + errno_text(errno);
     if (const std::string err = connect_agent(); !err.empty()) {
       std::vector<std::byte> msg;
@@ -652,13 +654,33 @@ class ControlRelay {
       agent_ = -1;
       return "the robot's agent is not running (" + path + ": " + errno_text(err) + ")";
     }
+    send_timeout(agent_);
     return "";
+  }
+
+  // Blocking writes that still notice the daemon's stop: a peer that does not read (the agent, or a client
+  // that stopped reading) must not hold up a SIGTERM. SO_SNDTIMEO makes send() return every 100 ms.
+  static void send_timeout(int fd) {
+    const timeval tv{0, 100'000};
+    ::setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
+  }
+  bool write_all(int fd, std::span<const std::byte> data) {
+    while (!data.empty()) {
+      const ssize_t k = ::send(fd, data.data(), data.size(), MSG_NOSIGNAL);
+      if (k < 0 && (errno == EINTR || errno == EAGAIN || errno == EWOULDBLOCK)) {
+        if (stop_.load()) return false;
+        continue;
+      }
+      if (k <= 0) return false;
+      data = data.subspan(static_cast<size_t>(k));
+    }
+    return true;
   }
 
   bool send_frame(const std::vector<std::byte>& payload) {
     std::vector<std::byte> wire;
     append_frame(wire, payload);
-    return send_all(fd_, wire.data(), wire.size());
+    return write_all(fd_, wire);
   }
 
   bool send_message(const std::vector<std::byte>& msg, bool final = false) {
@@ -666,15 +688,7 @@ class ControlRelay {
     return send_frame(sealed_);
   }
 
-  bool write_agent(std::span<const std::byte> data) {
-    while (!data.empty()) {
-      const ssize_t k = ::send(agent_, data.data(), data.size(), MSG_NOSIGNAL);
-      if (k < 0 && errno == EINTR) continue;
-      if (k <= 0) return false;
-      data = data.subspan(static_cast<size_t>(k));
-    }
-    return true;
-  }
+  bool write_agent(std::span<const std::byte> data) { return write_all(agent_, data); }
 
   // Opens the buffered frames and relays them; false with `why` when the session ends.
   bool drain(std::string& why) {

@@ -302,3 +302,43 @@ TEST(a_newer_mirror_session_replaces_the_running_one) {
   bus::Bus::remove(wns);
   ::unlink(wcfg.epoch_file.c_str());
 }
+
+TEST(an_agent_that_does_not_read_does_not_hold_up_the_stop) {
+  Env env;
+  // An agent that accepts and never reads.
+  const int l = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+  sockaddr_un a{};
+  a.sun_family = AF_UNIX;
+  std::snprintf(a.sun_path, sizeof a.sun_path, "%s", env.sock.c_str());
+  CHECK(::bind(l, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0);
+  CHECK(::listen(l, 4) == 0);
+  auto cfg = server_cfg(env.port, env.key);
+  cfg.control_socket = env.sock;
+  auto d = std::make_unique<DaemonThread>(cfg);
+  std::atomic<bool> client_done{false};
+  std::string client_error;
+  std::thread client([&] {
+    client_error = link_error([&] {
+      std::optional<sync::ControlClient> c;
+      while (!c) {
+        try {
+          c.emplace("127.0.0.1", env.port, env.key, 2.0);
+        } catch (const sync::LinkError&) {
+          std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        }
+      }
+      const std::string chunk(1 << 20, 'z');
+      for (int i = 0; i < 64; ++i) send_text(*c, chunk);  // far more than the socket buffers hold
+    });
+    client_done = true;
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));  // the relay is blocked on the agent by now
+  const int64_t t0 = bus::monotonic_ns();
+  CHECK_EQ(d->stop(), 0);
+  CHECK(bus::monotonic_ns() - t0 < 3'000'000'000);
+  CHECK(wait_until([&] { return client_done.load(); }, 10));  // the client's send fails: the daemon closed
+  client.join();
+  CHECK(contains(client_error, "broke") || contains(client_error, "closed"));
+  ::close(l);
+  ::unlink(env.sock.c_str());
+}
