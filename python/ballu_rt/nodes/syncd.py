@@ -7,7 +7,10 @@
 ``--from FILE`` reads a launch file's ``sync:`` section, or a sync file (``ballu_rt.sync.config``: role,
 address, key, the channels up and down, heartbeat, reconnect), checked with located errors, and turns it into
 the daemon's options; options given after it override the file's (``--connect HOST:PORT``, ``--key FILE``).
-Without ``--from`` the options go to the daemon as they are (``ballu-syncd`` lists them on an error).
+Without ``--from`` the options go to the daemon as they are (``ballu-syncd`` lists them on an error): e.g.
+``--recv events=robot_events`` (the peer's ``events`` into the local ``robot_events``; a ``sync:`` entry
+``{events: robot_events}`` gives the same), ``--control-socket PATH`` (the robot: relay control sessions to
+the agent on that Unix socket; without channels the daemon is control-only), ``--spin-us N``.
 
 This module then replaces itself with the installed program (``os.execv``: the supervisor's pid, signals and
 output are the daemon's own). The daemon writes its heartbeat (``node_<name>``, $BALLU_NODE) and the ``link``
