@@ -1,8 +1,10 @@
 #include "ballu/sync/control_client.hpp"
 
+#include <poll.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 
@@ -140,9 +142,14 @@ std::optional<std::vector<std::byte>> ControlClient::recv(double timeout_s) {
     if (!error_.empty()) throw LinkError(error_);
     if (end_) return std::vector<std::byte>{};
     if (fd_ < 0) throw LinkError("the control link is closed");
-    if (!wait_readable(fd_, deadline)) {
+    // Poll even when the deadline has passed (a timeout of 0 still reads what is already there).
+    const int64_t left = std::max<int64_t>(0, deadline - bus::monotonic_ns());
+    pollfd p{fd_, POLLIN, 0};
+    const int r = ::poll(&p, 1, static_cast<int>(std::min<int64_t>((left + 999'999) / 1'000'000, 100)));
+    if (r < 0 && errno != EINTR) throw LinkError("waiting for the daemon failed: " + errno_text(errno));
+    if (r <= 0) {
       if (bus::monotonic_ns() >= deadline) return std::nullopt;
-      throw LinkError("waiting for the daemon failed: " + errno_text(errno));
+      continue;
     }
     const ssize_t n = ::recv(fd_, buf.data(), buf.size(), 0);
     if (n < 0 && errno == EINTR) continue;

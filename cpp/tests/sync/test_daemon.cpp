@@ -25,6 +25,11 @@ TEST(a_control_session_is_relayed_to_the_agent_and_back) {
   }, 10));
   send_text(*c, "{\"cmd\": \"status\"}\n");
   CHECK_EQ(read_text(*c, 18), std::string("{\"cmd\": \"status\"}\n"));
+  // A timeout of 0 still returns what is already there.
+  send_text(*c, "now\n");
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  auto now = c->recv(0.0);
+  CHECK(now.has_value() && text(*now) == "now\n");
   // A big message crosses in pieces and arrives whole.
   std::string big(300'000, 'x');
   for (size_t i = 0; i < big.size(); ++i) big[i] = static_cast<char>('a' + i % 26);
