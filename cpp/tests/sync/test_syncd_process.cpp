@@ -177,6 +177,7 @@ TEST(two_daemon_processes_with_traffic_control_sessions_and_a_recreated_bus) {
   bus::Bus::remove(rns);
   bus::Bus::remove(wns);
   ::unlink(sync::EpochStore::default_path(wns, "ws").c_str());
+  ::unlink(sync::EpochStore::default_path(rns, "robot").c_str());
   ::unlink((env.dir + "/robot.log").c_str());
   ::unlink((env.dir + "/ws.log").c_str());
 }
