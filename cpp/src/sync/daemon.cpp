@@ -5,6 +5,7 @@
 #include <linux/sockios.h>
 #include <sys/ioctl.h>
 #include <sys/socket.h>
+#include <sys/time.h>
 #include <sys/un.h>
 #include <unistd.h>
 
@@ -297,7 +298,7 @@ class Session {
       }
       std::this_thread::sleep_for(std::chrono::milliseconds(5));
     }
-    end(stop_.load() ? "stopping" : why_);
+    if (stop_.load()) end("stopping");  // else why_ was set by whoever ended the session
     ::shutdown(fd_, SHUT_RDWR);
     rx.join();
     for (auto& t : tx) t.join();
@@ -380,6 +381,16 @@ class Session {
         if (!send_message(msg)) return;
         continue;
       }
+      if (cfg_.spin_us > 0) {  // a short busy wait first (DaemonConfig::spin_us)
+        const int64_t until = bus::monotonic_ns() + int64_t{cfg_.spin_us} * 1000;
+        bool ready = false;
+        while (!(ready = ob.ready()) && bus::monotonic_ns() < until && alive_.load()) {
+#if defined(__x86_64__) || defined(__i386__)
+          __builtin_ia32_pause();
+#endif
+        }
+        if (ready) continue;
+      }
       ob.wait(bus::monotonic_ns() + 20'000'000);
     }
   }
@@ -406,7 +417,16 @@ class Session {
         continue;
       }
       first = false;
-      const ssize_t n = ::recv(fd_, buf.data(), buf.size(), 0);
+      ssize_t n = -1;
+      if (cfg_.spin_us > 0) {  // a short busy wait on the socket first (DaemonConfig::spin_us)
+        const int64_t until = bus::monotonic_ns() + int64_t{cfg_.spin_us} * 1000;
+        do {
+          n = ::recv(fd_, buf.data(), buf.size(), MSG_DONTWAIT);
+        } while (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK) && bus::monotonic_ns() < until && alive_.load());
+        if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) n = ::recv(fd_, buf.data(), buf.size(), 0);
+      } else {
+        n = ::recv(fd_, buf.data(), buf.size(), 0);
+      }
       if (n < 0 && errno == EINTR) continue;
       if (n <= 0) {
         end(n == 0 ? (reader.truncated_at_eof() ? "the peer closed mid-frame (truncated frame)" : "the peer closed the connection")
@@ -561,6 +581,7 @@ class ControlRelay {
 
   std::string run() {
     set_keepalive(fd_, 5, 2, 5);
+    send_timeout(fd_);
     if (!send_frame(ch_.header())) return "send failed (header): " + errno_text(errno);
     if (const std::string err = connect_agent(); !err.empty()) {
       std::vector<std::byte> msg;
@@ -633,13 +654,33 @@ class ControlRelay {
       agent_ = -1;
       return "the robot's agent is not running (" + path + ": " + errno_text(err) + ")";
     }
+    send_timeout(agent_);
     return "";
+  }
+
+  // Blocking writes that still notice the daemon's stop: a peer that does not read (the agent, or a client
+  // that stopped reading) must not hold up a SIGTERM. SO_SNDTIMEO makes send() return every 100 ms.
+  static void send_timeout(int fd) {
+    const timeval tv{0, 100'000};
+    ::setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
+  }
+  bool write_all(int fd, std::span<const std::byte> data) {
+    while (!data.empty()) {
+      const ssize_t k = ::send(fd, data.data(), data.size(), MSG_NOSIGNAL);
+      if (k < 0 && (errno == EINTR || errno == EAGAIN || errno == EWOULDBLOCK)) {
+        if (stop_.load()) return false;
+        continue;
+      }
+      if (k <= 0) return false;
+      data = data.subspan(static_cast<size_t>(k));
+    }
+    return true;
   }
 
   bool send_frame(const std::vector<std::byte>& payload) {
     std::vector<std::byte> wire;
     append_frame(wire, payload);
-    return send_all(fd_, wire.data(), wire.size());
+    return write_all(fd_, wire);
   }
 
   bool send_message(const std::vector<std::byte>& msg, bool final = false) {
@@ -647,15 +688,7 @@ class ControlRelay {
     return send_frame(sealed_);
   }
 
-  bool write_agent(std::span<const std::byte> data) {
-    while (!data.empty()) {
-      const ssize_t k = ::send(agent_, data.data(), data.size(), MSG_NOSIGNAL);
-      if (k < 0 && errno == EINTR) continue;
-      if (k <= 0) return false;
-      data = data.subspan(static_cast<size_t>(k));
-    }
-    return true;
-  }
+  bool write_agent(std::span<const std::byte> data) { return write_all(agent_, data); }
 
   // Opens the buffered frames and relays them; false with `why` when the session ends.
   bool drain(std::string& why) {
