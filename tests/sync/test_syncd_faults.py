@@ -138,6 +138,10 @@ def test_the_servo_watchdog_goes_safe_when_the_link_stalls(tmp_path, hosts) -> N
                     w.write(rec)
                     time.sleep(0.01)
 
+            wait_for(lambda: (r := ws.link()) is not None and bool(r["connected"]), 20, "the link up")
+            end = time.monotonic() + 20  # the first commands through the proxy (a loaded machine: seconds)
+            while time.monotonic() < end and driver.status()["watchdog_tripped"]:
+                drive(0.1)
             drive(1.0)
             assert not driver.status()["watchdog_tripped"]  # fresh commands over the link: no trip
             proxy.set(stall=True)
