@@ -42,6 +42,8 @@ HEAVY = ("torch", "sklearn", "mujoco", "cv2")
 #: The robot side: everything that runs on the Pi.
 ROBOT_SIDE = ("bus", "node", "state", "control", "estimation", "hw", "sync", "nodes.controller",
               "nodes.teleop", "nodes.knee_command", "nodes.sensor_poller", "nodes.servo_driver")
+#: Inside the robot side's packages, what runs off-board: the camera tracker (OpenCV; DESIGN.md §1).
+OFF_BOARD = ("estimation.camera",)
 #: Not in the core install (pyproject's extras): `ballu-rt --help` must not need any of them.
 EXTRAS = (*HEAVY, "matplotlib", "mcap", "gymnasium", "imageio", "scipy", "filterpy", "stable_baselines3")
 
@@ -157,7 +159,11 @@ def run_blocked(code: str, blocked: tuple[str, ...]) -> subprocess.CompletedProc
 
 @pytest.mark.parametrize("package", ROBOT_SIDE)
 def test_the_robot_side_imports_nothing_heavy(package: str) -> None:
-    names = [m for m in modules() if m == f"ballu_rt.{package}" or m.startswith(f"ballu_rt.{package}.")]
+    def off_board(m: str) -> bool:
+        return any(m == f"ballu_rt.{o}" or m.startswith(f"ballu_rt.{o}.") for o in OFF_BOARD)
+
+    names = [m for m in modules()
+             if (m == f"ballu_rt.{package}" or m.startswith(f"ballu_rt.{package}.")) and not off_board(m)]
     code = ("import sys\n"
             f"for m in {names!r}: __import__(m)\n"
             f"print(','.join(sorted(h for h in {HEAVY!r} if h in sys.modules)))\n")

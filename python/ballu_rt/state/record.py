@@ -9,7 +9,9 @@ between that record and the Table 4.1 observation (``ballu_rt.state.observation`
 - ``observation_from_record`` reads a record back into an observation vector (a dict with
   ``observation_dict``). A group whose ``*_valid`` flag is clear gives NaN for its variables, so a controller
   sees "unknown", never a stale or made-up number; the derived variables (Euler angles, front/hind foot) are
-  computed with the same formulas as the simulator's read-out, so the round trip is exact.
+  computed with the same formulas as the simulator's read-out, so the round trip is exact. Front and hind
+  foot are taken along the pelvis heading (its yaw); a source without an orientation (the camera tracker:
+  three LEDs give positions only) gets them along world x, the walking direction at reset.
 
 numpy only: runs on the robot.
 """
@@ -109,13 +111,14 @@ def observation_from_record(rec: Any, out: np.ndarray | None = None) -> np.ndarr
             if valid[2 * k + side]:
                 o[_I[f"{q}_{_SIDES[side]}"]] = angles[side]
                 o[_I[f"w{q[1:]}_{_SIDES[side]}"]] = rates[side]
+    yaw = 0.0  # no orientation: the front foot is the one farther along world x (the heading at reset)
     if rec["orientation_valid"]:
         roll, pitch, yaw = euler_zyx(*rec["pelvis_quat_wxyz"].tolist())
         o[_I["alpha_p"]], o[_I["beta_p"]], o[_I["gamma_p"]] = roll, pitch, yaw
-        if rec["feet_valid"]:
-            left, right = rec["foot_pos_m"].tolist()
-            feet = front_and_hind_feet(left, right, yaw)
-            o[[_I["s"], _I["p_FF_x"], _I["p_FF_z"], _I["p_HF_x"], _I["p_HF_z"]]] = feet
+    if rec["feet_valid"]:
+        left, right = rec["foot_pos_m"].tolist()
+        feet = front_and_hind_feet(left, right, yaw)
+        o[[_I["s"], _I["p_FF_x"], _I["p_FF_z"], _I["p_HF_x"], _I["p_HF_z"]]] = feet
     return o
 
 
