@@ -64,8 +64,8 @@ filter:                              # constant-acceleration Kalman filter per L
   rate_hz: 100.0                     # §4.5.2: filtering at 100 Hz
   jerk_psd_m2_per_s5: 40.0           # white-jerk spectral density (the CA model's process noise); estimated from
                                      # the simulated gait's foot swing (sharp starts and stops)
-  initial_vel_std_m_per_s: 0.5
-  initial_acc_std_m_per_s2: 5.0
+  initial_vel_std_m_per_s: 1.5          # a swinging foot moves at up to ~1.5 m/s
+  initial_acc_std_m_per_s2: 20.0
   max_coast_s: 0.2                   # an LED unseen this long (12 frames) is invalid until it is seen again
   gate_nis: 16.27                    # χ²(3) at 99.9 %: a measurement this far off the prediction is rejected
   max_rejections: 6                  # ... unless this many in a row: then the filter restarts on the measurement

@@ -33,6 +33,7 @@ if TYPE_CHECKING:
 CAMERA_NAME = "tracker_camera"
 LED_SITE_PREFIX = "led_"
 LED_GROUP = 0    # a site group drawn by default
+HIDDEN_GROUP = 5  # a site group MuJoCo does not draw by default (mjvOption.sitegroup)
 
 
 def led_site(led: str) -> str:
@@ -77,9 +78,11 @@ def add_camera_rig(spec: mujoco.MjSpec, rig: Rig) -> mujoco.MjSpec:
 
 
 def principal_offset_px(k: Intrinsics) -> list[float]:
-    """MuJoCo's principal point: an offset from the image centre, y up; OpenCV's: from the top-left
-    pixel's centre, y down."""
-    return [k.cx_px - (k.width_px - 1) / 2.0, (k.height_px - 1) / 2.0 - k.cy_px]
+    """MuJoCo's principal point (``principal_pixel``) of OpenCV's (cx, cy): MuJoCo takes an offset of the
+    image centre from the principal point, (centre − c) on both axes, where OpenCV's pixel centres are whole
+    numbers (the image centre is ((W − 1)/2, (H − 1)/2)). Checked by rendering with the principal point off
+    the centre (tests/estimation/camera)."""
+    return [(k.width_px - 1) / 2.0 - k.cx_px, (k.height_px - 1) / 2.0 - k.cy_px]
 
 
 def camera_model(robot: Robot, mode: str, rig: Rig) -> mujoco.MjModel:
@@ -92,7 +95,7 @@ def camera_model(robot: Robot, mode: str, rig: Rig) -> mujoco.MjModel:
 class MujocoCamera:
     """Renders the rig's camera for a qpos: a ``FrameSource`` for a simulator (``render(qpos, t_ns)``).
 
-    Not thread-safe (one GL context). ``hidden`` LEDs are drawn fully transparent (a test's occlusion).
+    Not thread-safe (one GL context). ``hide`` leaves LEDs out of the frames (a test's occlusion).
     """
 
     def __init__(self, model: mujoco.MjModel, rig: Rig, *, seed: int = 0, noise: bool = True) -> None:
@@ -125,17 +128,14 @@ class MujocoCamera:
         extent = model.stat.extent
         self.near_m, self.far_m = model.vis.map.znear * extent, model.vis.map.zfar * extent
         self._led_sites = {led.name: model.site(led_site(led.name)).id for led in rig.leds}
-        self._led_rgba = {name: model.site_rgba[i].copy() for name, i in self._led_sites.items()}
 
     def hide(self, *leds: str) -> None:
-        """Draw these LEDs transparent (occluded) and every other one normally."""
+        """Leave these LEDs out of the frames (an occlusion) and draw every other one."""
+        unknown = set(leds) - set(self._led_sites)
+        if unknown:
+            raise ValueError(f"no LED {sorted(unknown)}; the rig has {sorted(self._led_sites)}")
         for name, i in self._led_sites.items():
-            self.model.site_rgba[i] = self._led_rgba[name]
-            if name in leds:
-                self.model.site_rgba[i, 3] = 0.0
-        # a transparent site with an emissive material still shows: hide it from the renderer by its group
-        for name, i in self._led_sites.items():
-            self.model.site_group[i] = LED_GROUP if name not in leds else 5
+            self.model.site_group[i] = HIDDEN_GROUP if name in leds else LED_GROUP
 
     def led_positions_m(self) -> dict[str, np.ndarray]:
         """The LED centres of the last rendered qpos (world frame)."""

@@ -7,9 +7,10 @@ x, ẋ, ẍ, y, ẏ, ÿ, z, ż, z̈), driven by white jerk of spectral density q
 LEDs, deprojects them with the depth and the calibration, predicts to the frame's time and updates each
 filter with its LED's position (covariance from the centroid and depth errors, ``deproject``). An LED the
 frame does not show is predicted only: its covariance grows with the process noise; after
-``filter.max_coast_s`` without a measurement it is invalid until seen again. A measurement whose normalised
-innovation squared exceeds ``filter.gate_nis`` is rejected (a reflection, another object of that colour),
-unless ``filter.max_rejections`` come in a row: then the filter restarts on the measurements.
+``filter.max_coast_s`` without a measurement it is invalid until seen again, and then starts afresh. A
+measurement whose normalised innovation squared exceeds ``filter.gate_nis`` is rejected (a reflection,
+another object of that colour), unless ``filter.max_rejections`` come in a row: then the filter restarts on
+the measurements.
 
 What the record holds: the pelvis (position, velocity, acceleration, covariances) and the foot tips, each
 being its LED minus its mounting offset (the offset taken in the world frame: exact for the pelvis LED on the
@@ -95,8 +96,8 @@ class LedTrack:
     def update(self, z: np.ndarray, r: np.ndarray, t_ns: int) -> bool:
         """Predict to ``t_ns`` and fuse the position ``z`` (covariance ``r``); False if the gate rejected
         it."""
-        if self.t_ns is None:
-            self.start(z, r, t_ns)
+        if self.t_ns is None or not self.valid(t_ns):
+            self.start(z, r, t_ns)  # first seen, or seen again after giving up: what it did meanwhile is lost
             return True
         self.predict(t_ns)
         kf = self.kf
