@@ -85,6 +85,21 @@ def principal_offset_px(k: Intrinsics) -> list[float]:
     return [(k.width_px - 1) / 2.0 - k.cx_px, (k.height_px - 1) / 2.0 - k.cy_px]
 
 
+def with_depth_error(depth_m: np.ndarray, rig: Rig, rng: np.random.Generator) -> np.ndarray:
+    """The rig's depth error applied to an exact depth image (metres, 0 = none): the stereo error
+    σ_z = z²·s/(f·b) per pixel, the depth unit, the depth range, holes."""
+    dn, cam = rig.depth_noise, rig.camera
+    z = depth_m.astype(np.float64)
+    valid = z > 0
+    z = np.where(valid, z + rng.standard_normal(z.shape) * dn.std_m(z), 0.0)
+    if dn.depth_unit_m > 0:
+        z = np.round(z / dn.depth_unit_m) * dn.depth_unit_m
+    valid &= (z >= cam.depth_min_m) & (z <= cam.depth_max_m)
+    if dn.invalid_fraction > 0:
+        valid &= rng.random(z.shape) >= dn.invalid_fraction
+    return np.where(valid, z, 0.0).astype(np.float32)
+
+
 def camera_model(robot: Robot, mode: str, rig: Rig) -> mujoco.MjModel:
     """BALLU's model (``build_spec``) with the rig added, compiled."""
     from ballu_rt.sim.model import build_spec
@@ -170,17 +185,7 @@ class MujocoCamera:
         return Frame(t_ns, rgb, depth)
 
     def add_depth_error(self, depth_m: np.ndarray) -> np.ndarray:
-        """The rig's depth error model applied to an exact depth image (metres, 0 = none)."""
-        dn, cam = self.rig.depth_noise, self.rig.camera
-        z = depth_m.astype(np.float64)
-        valid = z > 0
-        z = np.where(valid, z + self.rng.standard_normal(z.shape) * dn.std_m(z), 0.0)
-        if dn.depth_unit_m > 0:
-            z = np.round(z / dn.depth_unit_m) * dn.depth_unit_m
-        valid &= (z >= cam.depth_min_m) & (z <= cam.depth_max_m)
-        if dn.invalid_fraction > 0:
-            valid &= self.rng.random(z.shape) >= dn.invalid_fraction
-        return np.where(valid, z, 0.0).astype(np.float32)
+        return with_depth_error(depth_m, self.rig, self.rng)
 
     def close(self) -> None:
         if self.gl is not None:
