@@ -62,8 +62,10 @@ detection:                           # HSV thresholds from each LED's colour (Op
 
 filter:                              # constant-acceleration Kalman filter per LED (filterpy), world frame
   rate_hz: 100.0                     # §4.5.2: filtering at 100 Hz
-  jerk_psd_m2_per_s5: 40.0           # white-jerk spectral density (the CA model's process noise); estimated from
-                                     # the simulated gait's foot swing (sharp starts and stops)
+  jerk_psd_m2_per_s5: 20.0           # white-jerk spectral density (the CA model's process noise): tuned on a
+                                     # 12 s simulated walk, 2–300 tried: the pelvis velocity error is flat at
+                                     # 24–25 mm/s RMS over 10–40 (29 at 2, 35 at 300), the foot x error falls to 7 mm
+                                     # at 100; 20 balances both
   initial_vel_std_m_per_s: 1.5          # a swinging foot moves at up to ~1.5 m/s
   initial_acc_std_m_per_s2: 20.0
   max_coast_s: 0.2                   # an LED unseen this long (12 frames) is invalid until it is seen again
