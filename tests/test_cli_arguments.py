@@ -221,7 +221,7 @@ N, R, S, D, T, OUT, SD, SDS, Q, V = ("namespace", "robot", "set", "duration", "s
                                      "seeds", "quiet", "version")
 EXPECTED: dict[str, set[str]] = {
     "ballu-rt": {V},
-    "ballu-rt bench bus": {OUT, Q}, "ballu-rt bench sync": {OUT, Q},
+    "ballu-rt bench bus": {OUT, Q}, "ballu-rt bench sync": {OUT, Q}, "ballu-rt bench camera": {OUT, Q},
     "ballu-rt bus create": {N, Q}, "ballu-rt bus inspect": {N, Q}, "ballu-rt bus remove": {N, Q},
     "ballu-rt bus list": {N, Q}, "ballu-rt bus echo": {N, D, Q}, "ballu-rt bus hz": {N, D, Q},
     "ballu-rt eval": {OUT, R, S, D, T, SDS, Q},

@@ -32,6 +32,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s.add_argument("--quick", action="store_true", help="fewer samples: a smoke run (about 30 s)")
     add_quiet(s)
     s.set_defaults(func=_sync)
+    c = sub.add_parser("camera", help="camera tracker: time per frame, walking on its state vs on truth",
+                       description="The camera LED tracker of §4.5.2: time per frame of rendering, "
+                                   "detection, deprojection and filtering, the tracked state's error, and "
+                                   "the data-driven controller walking on the camera state vs on the "
+                                   "simulator's truth (same seeds; about 10 minutes, --quick about 2).")
+    add_out(c, "the results to FILE (JSON), e.g. benchmarks/results/camera.json (required)", kind="FILE",
+            old=("--json",))
+    c.add_argument("--quick", action="store_true", help="one seed, 20 s walks: a smoke run (about 2 min)")
+    add_quiet(c)
+    c.set_defaults(func=_camera)
 
 
 def _run_script(name: str, args: argparse.Namespace, extra: list[str]) -> int:
@@ -49,6 +59,10 @@ def _run_script(name: str, args: argparse.Namespace, extra: list[str]) -> int:
     if args.quiet:
         cmd.append("--quiet")
     return subprocess.call(cmd + extra)
+
+
+def _camera(args: argparse.Namespace) -> int:
+    return _run_script("camera", args, [])
 
 
 def _sync(args: argparse.Namespace) -> int:
