@@ -69,7 +69,7 @@ def test_good_file_parses_in_dependency_order(tmp_path: Path) -> None:
 
 def test_shipped_launch_files_are_valid() -> None:
     root = Path(__file__).resolve().parents[2] / "config"
-    for name in ("sim.yaml", "sim-data-driven.yaml", "onboard.yaml", "offboard.yaml"):
+    for name in ("sim.yaml", "sim-data-driven.yaml", "sim-camera.yaml", "onboard.yaml", "offboard.yaml"):
         load_launch(root / name)
 
 
