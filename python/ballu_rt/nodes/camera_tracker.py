@@ -37,6 +37,23 @@ from ballu_rt.node.ports import Port, Ports
 log = logging.getLogger("ballu_rt.node")
 
 
+class SimulatedCamera:
+    """The frame source in simulation (``FrameSource``): the bridge's newest ``sim_qpos``, rendered."""
+
+    def __init__(self, camera: Any, qpos_reader: Any) -> None:
+        self.camera, self.qpos = camera, qpos_reader
+        self.intrinsics = camera.intrinsics
+
+    def capture(self, t_ns: int) -> Any:
+        batch = self.qpos.read_new()
+        if not len(batch.records):
+            return None  # nothing new from the simulator: no frame
+        r = batch.records[-1]
+        if int(r["sim_time_ns"]) > t_ns:
+            return None
+        return self.camera.render(r["qpos"][:int(r["nq"])], int(r["sim_time_ns"]))
+
+
 class CameraTrackerNode(Node):
     """Camera LED tracker: renders (in simulation) and tracks the LEDs, writes the state."""
 
@@ -111,19 +128,16 @@ class CameraTrackerNode(Node):
             raise BalluError(f"{self.name}: the simulator's model has nq = {int(info['nq'])}, the camera's "
                              f"{model.nq}")
         self.camera = MujocoCamera(model, self.rig, seed=self.args.seed, noise=not self.args.exact_depth)
+        self.source = SimulatedCamera(self.camera, self.qpos)
         self.knees = KneeCommandMap.from_robot(robot)
         log.info("%s: rig %s, %s %s, frames %g Hz, filter %g Hz", self.name, self.rig.name, name, mode,
                  self.rig.camera.frame_rate_hz, self.rate_hz or self.rig.filter.rate_hz)
 
     def _capture(self, t_ns: int) -> None:
-        batch = self.qpos.read_new()
-        if not len(batch.records):
-            return  # nothing new from the simulator: no frame
-        r = batch.records[-1]
-        if int(r["sim_time_ns"]) > t_ns:
-            return
         t0 = time.perf_counter_ns()
-        frame = self.camera.render(r["qpos"][:int(r["nq"])], int(r["sim_time_ns"]))
+        frame = self.source.capture(t_ns)
+        if frame is None:
+            return
         t1 = time.perf_counter_ns()
         blobs = self.tracker.detector.detect(frame)
         t2 = time.perf_counter_ns()

@@ -24,11 +24,16 @@ class Frame:
 
 
 class FrameSource(Protocol):
-    """Something that captures frames with known intrinsics: the tracker needs nothing else of a camera."""
+    """Something that captures frames with known intrinsics: the tracker needs nothing else of a camera.
+
+    In simulation: ``ballu_rt.nodes.camera_tracker``'s source renders the simulator's newest joint positions
+    with ``ballu_rt.sim.camera.MujocoCamera``. A RealSense (``pyrealsense2``) would return its newest
+    colour frame with the depth aligned to it (``rs.align``), times the depth scale, stamped with its capture
+    time on the clock's time base.
+    """
 
     intrinsics: Intrinsics
 
-    def capture(self, t_ns: int) -> Frame:
-        """The frame for the instant ``t_ns`` (a simulator renders that instant; a live camera returns its
-        newest frame, stamped with its own capture time)."""
+    def capture(self, t_ns: int) -> Frame | None:
+        """The newest frame captured at or before ``t_ns``, if there is one not returned before."""
         ...
