@@ -8,12 +8,12 @@
   detection (HSV, morphology, contours, moments, median depth), deprojection (3D + covariance) and filtering
   (the update and the 100 Hz predictions between frames); and the tracked state against the simulator's truth
   (RMS of pelvis x/z and their velocities, front-foot x);
-- walking: `ballu-rt up` of config/sim-data-driven.yaml (the data-driven controller on the simulator's truth)
-  and config/sim-camera.yaml (on the camera tracker's state), the same seeds (the bridge's start state and
-  sensor noise; the camera's depth noise), logs read back: speed after the settling window, pelvis height
-  band, sink-downs (ballu_rt.analysis.metrics on sim_truth), the phase durations the controller chose, and
-  the state's error against the truth along the run. Goal (issue 14): ≥ 90 % of the speed on truth, no
-  sink-down.
+- walking (30 s: as long as the camera sees the robot): `ballu-rt up` of config/sim-data-driven.yaml (the
+  data-driven controller on the simulator's truth) and config/sim-camera.yaml (on the camera tracker's
+  state), the same seeds (the bridge's start state and sensor noise; the camera's depth noise), logs read
+  back: speed after the settling window, pelvis height band, sink-downs (ballu_rt.analysis.metrics on
+  sim_truth), the phase durations the controller chose, and the state's error against the truth along the
+  run. Goal (issue 14): ≥ 90 % of the speed on truth, no sink-down.
 
 The machine is shared (2 cores): read the times as this machine's.
 """
@@ -38,6 +38,8 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
 QUIET = False
+#: The walks' length: the rig's camera sees x = −0.5 … 4.5 m, where a walk from x = 0 is for about 30 s.
+WALK_S = 30.0
 
 
 def stats_ms(samples_ns: list[int]) -> dict[str, float]:
@@ -193,7 +195,7 @@ def main() -> int:
     p.add_argument("--quiet", "-q", action="store_true")
     a = p.parse_args()
     QUIET = a.quiet
-    seeds, duration = ([0], 20.0) if a.quick else ([0, 1, 2], 40.0)
+    seeds, duration = ([0], 20.0) if a.quick else ([0, 1, 2], WALK_S)
     results: dict[str, Any] = {
         "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
                     "python": platform.python_version()},

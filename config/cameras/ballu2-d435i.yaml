@@ -16,9 +16,10 @@ camera:
   cx_px: 423.5                       # principal point at the image centre (a calibrated unit is within a few px)
   cy_px: 239.5
   frame_rate_hz: 60.0                # §4.5.2: capture at 60 Hz
-  position_m: [1.5, -3.2, 1.1]       # estimated: on a tripod 3.2 m beside the walkway, above the pelvis, so the
-                                     # far foot's LED shows above the near one and the 4.5 m of a 30 s walk fit
-  look_at_m: [1.5, 0.0, 0.3]         # the middle of the walkway, between the feet and the pelvis
+  position_m: [2.0, -3.6, 1.1]       # estimated: on a tripod 3.6 m beside the walkway, above the pelvis, so the
+                                     # far foot's LED shows above the near one; it sees x = −0.5 … 4.5 m at the
+                                     # robot's plane: the first 30 s of a walk from x = 0 (40 s walk out of view)
+  look_at_m: [2.0, 0.0, 0.3]         # the middle of that stretch, between the feet and the pelvis
   depth_min_m: 0.28                  # D435i minimum depth at 848×480 (datasheet: ~0.28 m)
   depth_max_m: 10.0                  # D435i ideal range (datasheet: 0.3–3 m ideal, up to ~10 m)
 
@@ -58,6 +59,7 @@ detection:                           # HSV thresholds from each LED's colour (Op
   min_value: 120
   morph_kernel_px: 3                 # opening (speckle) then closing (holes); 1 turns morphology off
   min_area_px: 3                     # smaller blobs are noise
+  min_visible_fraction: 0.4          # a blob smaller than this share of the LED's disk at its depth is not used
   centroid_std_px: 0.3               # the centroid's error, for the measurement covariance
 
 filter:                              # constant-acceleration Kalman filter per LED (filterpy), world frame

@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from ballu_rt.control.pattern import PatternGenerator
+from ballu_rt.estimation.camera.deproject import visible_fraction
 from ballu_rt.estimation.camera.frames import Frame
 from ballu_rt.estimation.camera.rig import LED_NAMES, load_rig
 from ballu_rt.estimation.camera.tracker import CameraTracker
@@ -32,6 +33,12 @@ from ballu_rt.state.record import observation_from_record
 
 DURATION_S = 3.0
 HIDE = {"right_foot": (1.5, 1.5 + 8 / 60 - 1e-9), "left_foot": (2.2, 2.6)}
+
+
+def visible(blob: object, led: str, p_world: np.ndarray, rig: object) -> float:
+    """The visible fraction of an LED's disc in a frame (``deproject.visible_fraction``)."""
+    p_cam = rig.calibration.rotation.T @ (p_world - rig.calibration.position_m)
+    return visible_fraction(blob, rig.led(led).radius_m, p_cam, rig.camera.intrinsics)
 
 
 def walk(sim: BalluSim) -> tuple[np.ndarray, np.ndarray]:
@@ -56,8 +63,8 @@ def main(out: str) -> None:
     sim = BalluSim(robot, "2d")
     times, qpos = walk(sim)
     period_ns = round(1e9 / rig.camera.frame_rate_hz)
-    keys = ("frame_t", "exact_err", "exact_found", "noisy_err", "noisy_cov", "tick_t", "valid", "track_err",
-            "track_pos_var", "pelvis_rec_err", "hidden")
+    keys = ("frame_t", "exact_err", "exact_found", "exact_visible", "noisy_err", "noisy_cov", "tick_t",
+            "valid", "track_err", "track_pos_var", "pelvis_rec_err", "hidden")
     res: dict[str, list] = {k: [] for k in keys}
     with MujocoCamera(camera_model(robot, "2d", rig), rig, seed=1) as cam:
         tracker = CameraTracker(rig)
@@ -76,6 +83,8 @@ def main(out: str) -> None:
                 res["frame_t"].append(t)
                 res["hidden"].append([n in hidden for n in LED_NAMES])
                 res["exact_found"].append([n in exact for n in LED_NAMES])
+                res["exact_visible"].append([visible(exact[n][0], n, exact[n][1], rig) if n in exact else 0.0
+                                             for n in LED_NAMES])
                 res["exact_err"].append([exact[n][1] - truth[n] if n in exact else np.full(3, np.nan)
                                          for n in LED_NAMES])
                 res["noisy_err"].append([noisy[n][1] - truth[n] if n in noisy else np.full(3, np.nan)

@@ -19,10 +19,12 @@ pytest.importorskip("mujoco")
 from ballu_rt.estimation.camera.rig import LED_NAMES, load_rig
 
 HERE = Path(__file__).resolve().parent
-#: The stated accuracy of detection + deprojection on exact depth: every LED seen within 5 mm of its site
-#: (partly hidden LEDs included), half of them within 2 mm.
+#: The stated accuracy of detection + deprojection on exact depth: every LED in full view (≥ 80 % of its disc)
+#: within 5 mm of its site, half of all within 2 mm, and partly hidden ones (≥ min_visible_fraction) within
+#: 15 mm (their covariance says so: the centroid error grows with the hidden part).
 MAX_ERROR_M = 0.005
 MEDIAN_ERROR_M = 0.002
+PARTLY_HIDDEN_MAX_ERROR_M = 0.015
 
 
 @pytest.fixture(scope="module")
@@ -41,9 +43,14 @@ def test_leds_on_rendered_frames_are_within_5_mm_of_the_model(runs: dict[str, np
     assert not (found & hidden).any(), "a hidden LED was detected"
     # every LED is seen in most frames it is not hidden in (the near leg hides the far foot now and then)
     assert ((found | hidden).mean(axis=0) > 0.85).all(), (found | hidden).mean(axis=0)
+    full = runs["exact_visible"] >= 0.8
+    assert (full | ~found).mean() > 0.9
     for i, name in enumerate(LED_NAMES):
-        e = np.linalg.norm(err[found[:, i], i], axis=1)
-        assert e.max() <= MAX_ERROR_M and np.median(e) <= MEDIAN_ERROR_M, (name, e.max(), np.median(e))
+        e = np.linalg.norm(err[:, i], axis=1)
+        whole, part = found[:, i] & full[:, i], found[:, i] & ~full[:, i]
+        assert e[whole].max() <= MAX_ERROR_M, (name, e[whole].max())
+        assert np.median(e[found[:, i]]) <= MEDIAN_ERROR_M, (name, np.median(e[found[:, i]]))
+        assert not part.any() or e[part].max() <= PARTLY_HIDDEN_MAX_ERROR_M, (name, e[part].max())
 
 
 def test_a_principal_point_off_the_centre_is_where_the_intrinsics_say(runs: dict[str, np.ndarray]) -> None:

@@ -38,8 +38,8 @@ def test_the_shipped_rig_loads_by_name() -> None:
 @pytest.mark.parametrize(("old", "new", "key", "words"), [
     ("  fx_px: 612.0", "  fx_px: -612.0", "camera.fx_px", "must be > 0"),
     ("  cx_px: 423.5", "  cx_px: 900.0", "camera.cx_px", "inside the image"),
-    ("  look_at_m: [1.5, 0.0, 0.3]", "  look_at_m: [1.5, -3.2, 1.1]", "camera.look_at_m", "its own position"),
-    ("  look_at_m: [1.5, 0.0, 0.3]", "  look_at_m: [1.5, 0.0]", "camera.look_at_m", "list of 3 numbers"),
+    ("  look_at_m: [2.0, 0.0, 0.3]", "  look_at_m: [2.0, -3.6, 1.1]", "camera.look_at_m", "its own position"),
+    ("  look_at_m: [2.0, 0.0, 0.3]", "  look_at_m: [2.0, 0.0]", "camera.look_at_m", "list of 3 numbers"),
     ("  depth_max_m: 10.0", "  depth_max_m: 0.1", "camera.depth_max_m", "above depth_min_m"),
     ("  invalid_fraction: 0.02", "  invalid_fraction: 1.5", "depth_noise.invalid_fraction", "[0, 1)"),
     ("  hue_tolerance_deg: 20.0", "  hue_tolerance_deg: 40.0", "detection.hue_tolerance_deg", "overlap"),

@@ -36,6 +36,13 @@ def led_centre_camera(blob: Blob, radius_m: float, k: Intrinsics) -> np.ndarray:
     return surface + MEDIAN_SURFACE_DEPTH_OF_RADIUS * radius_m * ray
 
 
+def visible_fraction(blob: Blob, radius_m: float, p_cam: np.ndarray, k: Intrinsics) -> float:
+    """The blob's area over the area of the LED's disk at its depth (1: all of it in view, less: partly
+    hidden; pixelisation and morphology make a whole small disc read within about ±20 % of 1)."""
+    radius_px = math.sqrt(k.fx_px * k.fy_px) * radius_m / float(p_cam[2])
+    return blob.area_px / (math.pi * radius_px * radius_px)
+
+
 def measurement_covariance_camera(p_cam: np.ndarray, blob: Blob, k: Intrinsics, noise: DepthNoise,
                                   centroid_std_px: float) -> np.ndarray:
     """The camera-frame covariance (3×3, m²) of ``led_centre_camera``: the centroid error and the depth

@@ -94,6 +94,7 @@ class DetectionConfig:
     min_value: int
     morph_kernel_px: int
     min_area_px: int
+    min_visible_fraction: float
     centroid_std_px: float
 
 
@@ -225,10 +226,14 @@ def parse_rig(doc: Any, name: str = "rig") -> Rig:
         leds.append(Led(led_name, e.get_typed("site", str), _vector(e, "offset_m"), _positive(e, "radius_m"),
                         (float(rgb[0]), float(rgb[1]), float(rgb[2]))))
     det = _section(doc, "detection", {"hue_tolerance_deg", "min_saturation", "min_value", "morph_kernel_px",
-                                      "min_area_px", "centroid_std_px"})
+                                      "min_area_px", "min_visible_fraction", "centroid_std_px"})
     detection = DetectionConfig(_positive(det, "hue_tolerance_deg"), det.get_typed("min_saturation", int),
                                 det.get_typed("min_value", int), _positive(det, "morph_kernel_px", int),
-                                _positive(det, "min_area_px", int), _positive(det, "centroid_std_px"))
+                                _positive(det, "min_area_px", int),
+                                det.get_typed("min_visible_fraction", float),
+                                _positive(det, "centroid_std_px"))
+    if not 0.0 <= detection.min_visible_fraction < 1.0:
+        raise det.error("min_visible_fraction", "must be in [0, 1)")
     for key in ("min_saturation", "min_value"):
         if not 0 <= det[key] <= 255:
             raise det.error(key, "must be in 0 … 255")

@@ -7,10 +7,13 @@ x, ẋ, ẍ, y, ẏ, ÿ, z, ż, z̈), driven by white jerk of spectral density q
 LEDs, deprojects them with the depth and the calibration, predicts to the frame's time and updates each
 filter with its LED's position (covariance from the centroid and depth errors, ``deproject``). An LED the
 frame does not show is predicted only: its covariance grows with the process noise; after
-``filter.max_coast_s`` without a measurement it is invalid until seen again, and then starts afresh. A
-measurement whose normalised innovation squared exceeds ``filter.gate_nis`` is rejected (a reflection,
-another object of that colour), unless ``filter.max_rejections`` come in a row: then the filter restarts on
-the measurements.
+``filter.max_coast_s`` without a measurement it is invalid until seen again, and then starts afresh. Seen
+again sooner, its velocity and acceleration uncertainty is raised back to at least the start's (the motion
+while hidden is unknown beyond the model) and the measurement is taken as it is. Otherwise a measurement
+whose normalised innovation squared exceeds ``filter.gate_nis`` is rejected (a reflection, another object of
+that colour), unless ``filter.max_rejections`` come in a row: then the filter restarts on the measurements.
+A blob smaller than ``detection.min_visible_fraction`` of the LED's disk at its depth (mostly hidden behind a
+leg) is not used; a partly hidden one's centroid error grows with the hidden part.
 
 What the record holds: the pelvis (position, velocity, acceleration, covariances) and the foot tips, each
 being its LED minus its mounting offset (the offset taken in the world frame: exact for the pelvis LED on the
@@ -32,6 +35,7 @@ from ballu_rt.estimation.camera.deproject import (
     covariance_to_world,
     led_centre_camera,
     measurement_covariance_camera,
+    visible_fraction,
 )
 from ballu_rt.estimation.camera.detect import Blob, LedDetector
 from ballu_rt.estimation.camera.frames import Frame
@@ -63,6 +67,7 @@ class LedTrack:
     t_ns: int | None = None          # the filter's time; None before the first measurement
     seen_ns: int | None = None       # the last accepted measurement
     rejections: int = 0
+    missed: int = 0                  # frames in a row that did not show the LED
     last_nis: float = math.nan
 
     def __post_init__(self) -> None:
@@ -83,7 +88,7 @@ class LedTrack:
         kf.P[VEL, VEL] = c.initial_vel_std_m_per_s ** 2
         kf.P[ACC, ACC] = c.initial_acc_std_m_per_s2 ** 2
         self.t_ns = self.seen_ns = t_ns
-        self.rejections = 0
+        self.rejections = self.missed = 0
 
     def predict(self, t_ns: int) -> None:
         """Advance to ``t_ns`` (no-op before the start or for a time not after the filter's)."""
@@ -93,6 +98,11 @@ class LedTrack:
         self.kf.predict(F=transition(dt), Q=process_noise(dt, self.cfg.jerk_psd_m2_per_s5))
         self.t_ns = t_ns
 
+    def miss(self, t_ns: int) -> None:
+        """A frame at ``t_ns`` that did not show the LED: predict only."""
+        self.predict(t_ns)
+        self.missed += 1
+
     def update(self, z: np.ndarray, r: np.ndarray, t_ns: int) -> bool:
         """Predict to ``t_ns`` and fuse the position ``z`` (covariance ``r``); False if the gate rejected
         it."""
@@ -101,10 +111,19 @@ class LedTrack:
             return True
         self.predict(t_ns)
         kf = self.kf
+        reacquired = self.missed > 0
+        if reacquired:
+            # Seen again after frames without it: the extrapolated velocity and acceleration are no basis to
+            # judge it by (a foot that landed while hidden stopped; the model kept it going), so their
+            # uncertainty goes back to at least the start's, and the gate is not applied.
+            c = self.cfg
+            for idx, std in ((VEL, c.initial_vel_std_m_per_s), (ACC, c.initial_acc_std_m_per_s2)):
+                for i in idx:
+                    kf.P[i, i] = max(kf.P[i, i], std * std)
         y = z.reshape(3, 1) - kf.H @ kf.x
         s = kf.H @ kf.P @ kf.H.T + r
         self.last_nis = float((y.T @ np.linalg.solve(s, y)).item())
-        if self.last_nis > self.cfg.gate_nis:
+        if self.last_nis > self.cfg.gate_nis and not reacquired:
             self.rejections += 1
             if self.rejections < self.cfg.max_rejections:
                 return False
@@ -112,7 +131,7 @@ class LedTrack:
             return True
         kf.update(z.reshape(3, 1), R=r)
         self.seen_ns = t_ns
-        self.rejections = 0
+        self.rejections = self.missed = 0
         return True
 
     def valid(self, t_ns: int) -> bool:
@@ -159,8 +178,16 @@ class CameraTracker:
         for name, blob in blobs.items():
             if not math.isfinite(blob.depth_m):
                 continue  # seen, but no depth anywhere in the blob: no 3D position
-            p_cam = led_centre_camera(blob, self.rig.led(name).radius_m, k)
-            cov_cam = measurement_covariance_camera(p_cam, blob, k, noise, self.rig.detection.centroid_std_px)
+            radius = self.rig.led(name).radius_m
+            p_cam = led_centre_camera(blob, radius, k)
+            visible = visible_fraction(blob, radius, p_cam, k)
+            if visible < self.rig.detection.min_visible_fraction:
+                continue  # mostly hidden: its centroid says little about the centre
+            # a partly hidden disc's centroid is off towards its visible part by up to about its radius
+            radius_px = math.sqrt(k.fx_px * k.fy_px) * radius / float(p_cam[2])
+            hidden_std = max(0.0, 1.0 - visible) * radius_px
+            centroid_std = math.hypot(self.rig.detection.centroid_std_px, hidden_std)
+            cov_cam = measurement_covariance_camera(p_cam, blob, k, noise, centroid_std)
             out[name] = (blob, camera_to_world(p_cam, cal), covariance_to_world(cov_cam, cal))
         return out
 
@@ -173,7 +200,7 @@ class CameraTracker:
                 blob, z, r = measured[name]
                 out[name] = Measurement(blob, z, r, track.update(z, r, t_ns))
             else:
-                track.predict(t_ns)
+                track.miss(t_ns)
         return out
 
     def add_frame(self, frame: Frame) -> dict[str, Measurement]:
