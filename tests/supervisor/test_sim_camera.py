@@ -27,8 +27,9 @@ def test_the_camera_tracker_writes_the_state_the_controller_walks_on(launch_file
     assert (state["source"] == SOURCE_CAMERA).all()               # the bridge wrote no state
     assert state["pelvis_valid"].all() and state["feet_valid"].mean() > 0.9
     est, tru = columns_from_records(state), columns_from_records(truth)
-    for key in ("p_c_x", "p_c_z"):
-        assert np.abs(est[key] - tru[key]).max() < 0.01, key
+    for key in ("p_c_x", "p_c_z"):   # the D435i-like depth error at 3.6 m: a few mm RMS
+        err = est[key] - tru[key]
+        assert np.sqrt(np.mean(err ** 2)) < 0.005 and np.abs(err).max() < 0.02, key
     late = tru["time_s"] >= 0.5
     assert np.sqrt(np.mean((est["v_c_x"] - tru["v_c_x"])[late] ** 2)) < 0.06
     # the knee command the tracker reports (from knee_cmd) is the one the simulator applied

@@ -77,8 +77,11 @@ class CameraTrackerNode(Node):
 
     @classmethod
     def check_arguments(cls, args: argparse.Namespace) -> None:
-        import ballu_rt.estimation.camera.tracker
-        import ballu_rt.sim.camera  # noqa: F401 - MuJoCo
+        # a missing extra (OpenCV, filterpy: offboard; MuJoCo: sim) shows here, not at the first clock tick
+        os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is imported: it picks its GL backend then
+        import mujoco  # noqa: F401
+
+        import ballu_rt.estimation.camera.tracker  # noqa: F401
         from ballu_rt.estimation.camera.rig import load_rig
 
         load_rig(args.rig)
@@ -86,9 +89,13 @@ class CameraTrackerNode(Node):
     def setup(self) -> None:
         from ballu_rt.estimation.camera.rig import load_rig
         from ballu_rt.estimation.camera.tracker import CameraTracker
+        from ballu_rt.node.timing import LoopStats
         from ballu_rt.state.record import check_record
 
         self.rig = load_rig(self.args.rig)
+        if self.rate_hz is None:  # not given: the rig's filter rate
+            self.rate_hz = self.rig.filter.rate_hz
+            self.stats = LoopStats(self.rate_hz)
         self.tracker = CameraTracker(self.rig)
         self.out = self.writer("state")
         check_record(self.out.dtype, self.channel("state", "writes"))
@@ -103,9 +110,6 @@ class CameraTrackerNode(Node):
         self.bent_since_ns: list[int | None] = [None, None]
         self.timing_ns = {"render": 0, "detect": 0, "deproject": 0, "filter": 0}
         self.frames = 0
-
-    def run(self) -> None:
-        self.run_fixed_rate(self.rate_hz or self.rig.filter.rate_hz, self.clock)
 
     def _start_camera(self) -> None:
         """The simulated camera, for the model the bridge runs (sim_info: written before its first tick)."""
@@ -131,7 +135,7 @@ class CameraTrackerNode(Node):
         self.source = SimulatedCamera(self.camera, self.qpos)
         self.knees = KneeCommandMap.from_robot(robot)
         log.info("%s: rig %s, %s %s, frames %g Hz, filter %g Hz", self.name, self.rig.name, name, mode,
-                 self.rig.camera.frame_rate_hz, self.rate_hz or self.rig.filter.rate_hz)
+                 self.rig.camera.frame_rate_hz, self.rate_hz)
 
     def _capture(self, t_ns: int) -> None:
         t0 = time.perf_counter_ns()
