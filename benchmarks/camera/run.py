@@ -184,6 +184,10 @@ def walk(name: str, seed: int, duration_s: float, tmp: Path) -> dict[str, Any]:
             k: rms(est[k][ok] - truth[k][idx[ok]]) for k in ("p_c_x", "p_c_z", "v_c_x", "v_c_z", "p_FF_x")}
         result["pelvis_valid_fraction"] = float(state["pelvis_valid"].mean())
         result["feet_valid_fraction"] = float(state["feet_valid"].mean())
+        lost = np.flatnonzero(~state["pelvis_valid"] & (est["time_s"] >= 2.0))
+        # where the pelvis LED was first lost (the edge of the camera's view, or a leg in front of it)
+        result["pelvis_first_lost"] = None if not lost.size else {
+            "t_s": float(est["time_s"][lost[0]]), "pelvis_x_m": float(truth["p_c_x"][idx[lost[0]]])}
     return result
 
 
