@@ -108,7 +108,8 @@ def camera_model(robot: Robot, mode: str, rig: Rig) -> mujoco.MjModel:
 
 
 class MujocoCamera:
-    """Renders the rig's camera for a qpos: a ``FrameSource`` for a simulator (``render(qpos, t_ns)``).
+    """Renders the rig's camera for a qpos (``render(qpos, t_ns)``); ``ballu_rt.nodes.camera_tracker`` makes
+    it a ``FrameSource`` of the bridge's joint positions.
 
     Not thread-safe (one GL context). ``hide`` leaves LEDs out of the frames (a test's occlusion).
     """
