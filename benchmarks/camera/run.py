@@ -7,7 +7,8 @@
   (60 Hz) is rendered by MuJoCo (EGL, software) and goes through the tracker: time per frame of rendering,
   detection (HSV, morphology, contours, moments, median depth), deprojection (3D + covariance) and filtering
   (the update and the 100 Hz predictions between frames); and the tracked state against the simulator's truth
-  (RMS of pelvis x/z and their velocities, front-foot x);
+  (RMS of pelvis x/z and their velocities, front-foot x), with two figures next to the JSON: a frame with
+  the LEDs found circled (camera_frame.png) and the tracked state against the truth (camera_tracking.png);
 - walking (30 s: as long as the camera sees the robot): `ballu-rt up` of config/sim-data-driven.yaml (the
   data-driven controller on the simulator's truth) and config/sim-camera.yaml (on the camera tracker's
   state), the same seeds (the bridge's start state and sensor noise; the camera's depth noise), logs read
@@ -53,7 +54,48 @@ def rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(x ** 2))) if x.size else float("nan")
 
 
-def pipeline(duration_s: float) -> dict[str, Any]:
+def annotated(frame: Any, blobs: dict[str, Any], rig: Any) -> np.ndarray:
+    """The frame with each detected LED circled in white and named."""
+    import cv2
+
+    img = frame.rgb.copy()
+    for name, b in blobs.items():
+        radius = max(6, round(2 * (b.area_px / np.pi) ** 0.5))
+        cv2.circle(img, (round(b.u_px), round(b.v_px)), radius, (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.putText(img, name, (round(b.u_px) + radius + 2, round(b.v_px) + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                    (255, 255, 255), 1, cv2.LINE_AA)
+    return img
+
+
+def figures(trace: dict[str, list], frame_png: np.ndarray, stem: Path) -> list[str]:
+    """``<stem>_frame.png`` (a rendered frame, LEDs circled) and ``<stem>_tracking.png`` (tracked vs true)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import imageio.v3 as iio
+    import matplotlib.pyplot as plt
+
+    frame_file, plot_file = Path(f"{stem}_frame.png"), Path(f"{stem}_tracking.png")
+    iio.imwrite(frame_file, frame_png)
+    t = np.array(trace["t"])
+    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    for ax, key, label in zip(axes, ("p_c_z", "v_c_x", "v_c_z", "p_FF_x"),
+                              ("pelvis z (m)", "pelvis vx (m/s)", "pelvis vz (m/s)", "front foot x (m)"),
+                              strict=True):
+        ax.plot(t, np.array(trace[f"true_{key}"]), "k-", lw=1.2, label="simulator truth")
+        ax.plot(t, np.array(trace[f"est_{key}"]), "C1-", lw=0.9, label="camera tracker")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper right")
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle("camera tracker (D435i-like RGB-D, 60 Hz frames, 100 Hz CA Kalman filter) vs truth")
+    fig.tight_layout()
+    fig.savefig(plot_file, dpi=110)
+    plt.close(fig)
+    return [str(frame_file), str(plot_file)]
+
+
+def pipeline(duration_s: float, stem: Path | None = None) -> dict[str, Any]:
     from ballu_rt.bus.table import ChannelTable
     from ballu_rt.config.paths import channels_file
     from ballu_rt.control.pattern import PatternGenerator
@@ -73,6 +115,8 @@ def pipeline(duration_s: float) -> dict[str, Any]:
     pattern = PatternGenerator()
     times = {k: [] for k in ("render", "detect", "deproject", "filter", "predict_tick")}
     errors = {k: [] for k in ("p_c_x", "p_c_z", "v_c_x", "v_c_z", "p_FF_x")}
+    trace: dict[str, list] = {"t": [], **{f"{w}_{k}": [] for k in errors for w in ("true", "est")}}
+    picture = None
     period_ns = round(1e9 / rig.camera.frame_rate_hz)
     next_frame = 0
     with MujocoCamera(camera_model(robot, "2d", rig), rig, seed=0) as cam:
@@ -88,6 +132,8 @@ def pipeline(duration_s: float) -> dict[str, Any]:
                 t1 = time.perf_counter_ns()
                 blobs = tracker.detector.detect(frame)
                 t2 = time.perf_counter_ns()
+                if picture is None and sim.time_s >= 3.0 and len(blobs) == len(rig.leds):
+                    picture = annotated(frame, blobs, rig)
                 measured = tracker.measure(blobs)
                 t3 = time.perf_counter_ns()
                 tracker.update(measured, t)
@@ -107,10 +153,15 @@ def pipeline(duration_s: float) -> dict[str, Any]:
             if sim.time_s >= 2.0:  # after the start transient
                 sim.write_state(truth_rec, sim.observation_vector(), t_ns=t)
                 est, tru = observation_from_record(est_rec), observation_from_record(truth_rec)
+                trace["t"].append(sim.time_s)
                 for key in errors:
                     errors[key].append(est[I[key]] - tru[I[key]])
+                    trace[f"true_{key}"].append(tru[I[key]])
+                    trace[f"est_{key}"].append(est[I[key]])
             sim.step(pattern(sim.time_s))
+    files = figures(trace, picture, stem) if stem is not None and picture is not None else []
     return {
+        "figures": files,
         "duration_s": duration_s,
         "resolution_px": [rig.camera.intrinsics.width_px, rig.camera.intrinsics.height_px],
         "frame_rate_hz": rig.camera.frame_rate_hz, "filter_rate_hz": rig.filter.rate_hz,
@@ -207,7 +258,9 @@ def main() -> int:
     }
     if not QUIET:
         print("camera pipeline on a pattern-generator walk ...", file=sys.stderr)
-    results["pipeline"] = pipeline(5.0 if a.quick else 20.0)
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    results["pipeline"] = pipeline(5.0 if a.quick else 20.0, out.parent / out.stem)
     walks: dict[str, list] = {"truth": [], "camera": []}
     with tempfile.TemporaryDirectory(prefix="bench-camera-") as tmp:
         for seed in seeds:
