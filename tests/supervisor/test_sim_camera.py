@@ -36,3 +36,6 @@ def test_the_camera_tracker_writes_the_state_the_controller_walks_on(launch_file
     assert np.array_equal(state["knee_bent_cmd"], truth["knee_bent_cmd"])
     assert np.allclose(state["knee_bent_s"], truth["knee_bent_s"], atol=0.011)
     assert tru["cmd_L"].any() or tru["cmd_R"].any()               # the controller commanded steps
+    # the rig's frame rate: frame k at k/60 s, so 90 frames in [0, 1.5 s]; the filter's: a state every tick
+    text = (up.run_dir / "proc" / "camera_tracker.log").read_text()
+    assert "camera_tracker: 90 frames;" in text and "frames 60 Hz, filter 100 Hz" in text, text

@@ -189,3 +189,40 @@ def test_no_measurement_at_all_is_an_invalid_state_not_an_error() -> None:
     rec = tracker.fill_record(np.zeros((), dtype), 10_000_000)
     assert not rec["pelvis_valid"] and not rec["feet_valid"]
     assert np.isnan(observation_from_record(rec)[FIELD_INDEX["p_c_x"]])
+
+
+def _disc_area_px(led: str, depth_m: float) -> float:
+    k = RIG.camera.intrinsics
+    radius = RIG.led(led).radius_m
+    return np.pi * (k.fx_px * radius / (depth_m + np.sqrt(0.5) * radius)) ** 2
+
+
+def test_a_mostly_hidden_led_is_not_measured_and_a_partly_hidden_one_is_less_certain() -> None:
+    k = RIG.camera.intrinsics
+    full = _disc_area_px("pelvis", 3.5)
+
+    def blob(fraction: float) -> Blob:
+        return Blob("pelvis", k.cx_px, k.cy_px, 3.5, round(fraction * full), round(fraction * full))
+
+    tracker = CameraTracker(RIG)   # min_visible_fraction 0.4
+    measured = tracker.measure({"pelvis": blob(1.0)})
+    partly = tracker.measure({"pelvis": blob(0.6)})
+    assert "pelvis" in measured and "pelvis" in partly
+    assert "pelvis" not in tracker.measure({"pelvis": blob(0.3)})
+    lax = CameraTracker(dataclasses.replace(RIG, detection=dataclasses.replace(RIG.detection,
+                                                                               min_visible_fraction=0.2)))
+    assert "pelvis" in lax.measure({"pelvis": blob(0.3)})
+    # across the view (world x, z here: the camera looks along y) the partly hidden one is less certain
+    across = [0, 2]
+    assert np.all(np.diag(partly["pelvis"][2])[across] > 1.5 * np.diag(measured["pelvis"][2])[across])
+
+
+def test_centroid_std_px_sets_the_measurement_covariance_across_the_view() -> None:
+    k = RIG.camera.intrinsics
+    b = Blob("pelvis", k.cx_px, k.cy_px, 3.5, round(_disc_area_px("pelvis", 3.5)), 30)
+    covs = []
+    for std in (0.3, 1.0):
+        rig = dataclasses.replace(RIG, detection=dataclasses.replace(RIG.detection, centroid_std_px=std))
+        covs.append(CameraTracker(rig).measure({"pelvis": b})["pelvis"][2])
+    ratio = covs[1][0, 0] / covs[0][0, 0]     # world x: across the optical axis, at the image centre
+    assert np.isclose(ratio, (1.0 / 0.3) ** 2, rtol=0.05)
