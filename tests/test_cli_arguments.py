@@ -223,7 +223,7 @@ N, R, S, D, T, OUT, SD, SDS, Q, V, H, K = ("namespace", "robot", "set", "duratio
                                            "seeds", "quiet", "version", "host", "key")
 EXPECTED: dict[str, set[str]] = {
     "ballu-rt": {V},
-    "ballu-rt bench bus": {OUT, Q}, "ballu-rt bench sync": {OUT, Q},
+    "ballu-rt bench bus": {OUT, Q}, "ballu-rt bench sync": {OUT, Q}, "ballu-rt bench camera": {OUT, Q},
     "ballu-rt bus create": {N, Q}, "ballu-rt bus inspect": {N, Q}, "ballu-rt bus remove": {N, Q},
     "ballu-rt bus list": {N, Q}, "ballu-rt bus echo": {N, D, Q}, "ballu-rt bus hz": {N, D, Q},
     "ballu-rt eval": {OUT, R, S, D, T, SDS, Q},
