@@ -189,3 +189,33 @@ hardware:                            # how the Pi reaches the chips and servos (
   servo_safe_state: relaxed          # on a stale command: relaxed (knees straight, springs hold the robot up),
                                      # hold (keep the last pulse) or limp (PWM off)
   servo_watchdog_timeout_ms: 100.0   # issue: a command older than this puts the knees in the safe state
+
+estimator:                           # the on-board state estimator (§2.3.4, Fig. 2.18; ballu_rt.estimation). The
+                                     # sensors' noise is not repeated here: the filters read the sensors section
+  orientation_time_constant_s: 1.0   # estimated: complementary filter [28]: the accelerometer pulls the tilt in
+                                     # with this time constant (gain dt/(τ + dt)); long against a 1–2 s step, so
+                                     # walking accelerations average out, short against the gyro bias drift
+  accel_gravity_tolerance_m_per_s2: 2.0  # estimated: the tilt is corrected only while | |f| − g | is below this
+                                         # (foot strikes reach ≈ 3 g: those samples say nothing about gravity)
+  gyro_bias_rest_rate_dps: 3.0       # estimated: "at rest": every gyro axis within this (3 × the ±1 dps turn-on
+                                     # bias of the sensors section, so a biased gyro at rest still counts)
+  gyro_bias_rest_accel_m_per_s2: 0.3  # estimated: ... and | |f| − g | within this (no walking acceleration)
+  gyro_bias_rest_s: 0.3              # estimated: at rest for this long before the bias is learnt
+  gyro_bias_time_constant_s: 0.5     # estimated: low-pass of the bias estimate while at rest
+  jerk_noise_m_per_s3_per_sqrt_hz: 30.0  # estimated (tests/estimation): the Kalman filter's constant-acceleration
+                                         # model, white jerk of this density; foot strikes change the pelvis
+                                         # acceleration by ≈ 10 m/s² within tens of ms
+  accel_measurement_noise_m_per_s2: 0.3  # estimated: world-frame acceleration from the IMU: the chip's noise
+                                         # (sensors section) is ≈ 0.004; this covers the ±10 mg bias and the tilt
+                                         # error's leak of gravity (1° ≈ 0.17 m/s²)
+  tof_nis_gate: 9.0                  # χ²(1) at 99.7 %: a ToF range whose normalised innovation squared exceeds
+                                     # this (off the floor's edge, a leg in the beam) is not used
+  odometry_noise_m: 0.01             # estimated: leg odometry (support foot fixed on the floor): encoder counts
+                                     # (0.09°) and the tilt error on a 0.75 m leg, and the foot rolling on its tip
+  contact_height_m: 0.012            # estimated: a foot whose contact point is within this of the floor ...
+  contact_speed_m_per_s: 0.25        # estimated: ... and moves vertically slower than this is in contact
+  joint_rate_time_constant_s: 0.02   # estimated: low-pass of the encoders' finite differences (one count per
+                                     # 5 ms sample is 0.3 rad/s of noise; the legs swing at ≈ 2 rad/s)
+  stale_after_periods: 5.0           # estimated: an input is stale after this many of its sample periods
+                                     # (sensors.imu_sample_rate_hz, hardware.encoder_rate_hz, the ToF timing
+                                     # budget) without a sample

@@ -615,11 +615,46 @@ class Hardware:
                                                f"{self.servo_watchdog_timeout_ms}"
 
 
+@dataclass(frozen=True)
+class Estimator:
+    """The on-board state estimator's tuning (§2.3.4, Fig. 2.18; ``ballu_rt.estimation``). The sensors' own
+    noise figures are not repeated here: the filters take them from the ``sensors`` section."""
+
+    orientation_time_constant_s: float
+    accel_gravity_tolerance_m_per_s2: float
+    gyro_bias_rest_rate_dps: float
+    gyro_bias_rest_accel_m_per_s2: float
+    gyro_bias_rest_s: float
+    gyro_bias_time_constant_s: float
+    jerk_noise_m_per_s3_per_sqrt_hz: float
+    accel_measurement_noise_m_per_s2: float
+    tof_nis_gate: float
+    odometry_noise_m: float
+    contact_height_m: float
+    contact_speed_m_per_s: float
+    joint_rate_time_constant_s: float
+    stale_after_periods: float
+
+    @property
+    def gyro_bias_rest_rate_rad_per_s(self) -> float:
+        return dps_to_rad_per_s(self.gyro_bias_rest_rate_dps)
+
+    def check(self) -> Iterator[Problem]:
+        yield from _positive(self, "orientation_time_constant_s", "accel_gravity_tolerance_m_per_s2",
+                             "gyro_bias_rest_rate_dps", "gyro_bias_rest_accel_m_per_s2",
+                             "gyro_bias_time_constant_s", "jerk_noise_m_per_s3_per_sqrt_hz",
+                             "accel_measurement_noise_m_per_s2", "tof_nis_gate", "odometry_noise_m",
+                             "contact_height_m", "contact_speed_m_per_s", "joint_rate_time_constant_s")
+        yield from _non_negative(self, "gyro_bias_rest_s")
+        if self.stale_after_periods < 1.0:
+            yield "stale_after_periods", f"must be >= 1 (a sample period), got {self.stale_after_periods}"
+
+
 SECTIONS: dict[str, type] = {
     "environment": Environment, "pelvis": Pelvis, "balloons": Balloons, "neck": Neck, "hips": Hips,
     "femurs": Femurs, "knees": Knees, "tibias": Tibias, "feet": Feet, "tendons": Tendons, "servos": Servos,
     "drag": Drag, "contact": Contact, "calibration": Calibration, "simulation": Simulation,
-    "spring_design": SpringDesign, "sensors": Sensors, "hardware": Hardware,
+    "spring_design": SpringDesign, "sensors": Sensors, "hardware": Hardware, "estimator": Estimator,
 }
 TOP_LEVEL_SCALARS = ("name", "description")
 
@@ -649,6 +684,7 @@ class Robot:
     spring_design: SpringDesign
     sensors: Sensors
     hardware: Hardware
+    estimator: Estimator
     overrides: tuple[tuple[str, str], ...] = ()
     """The overrides applied to the file's values, in order, as (key, value as given)."""
 

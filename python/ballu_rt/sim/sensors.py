@@ -55,6 +55,7 @@ import mujoco
 import numpy as np
 
 from ballu_rt.errors import BalluError
+from ballu_rt.model.rotations import rotation_from_rpy
 from ballu_rt.sim import names
 
 if TYPE_CHECKING:
@@ -125,17 +126,6 @@ class TofReading:
     @property
     def valid(self) -> np.ndarray:
         return self.status == TOF_VALID
-
-
-def rotation_from_rpy(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
-    """R = Rz(yaw)·Ry(pitch)·Rx(roll): maps a vector from the rotated (sensor) frame to the mounting frame."""
-    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
-    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
-    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
-    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-    return rz @ ry @ rx
 
 
 def _quantise(values: np.ndarray, lsb: Any, low: int, high: int) -> np.ndarray:

@@ -1,0 +1,140 @@
+"""Feet, contacts and leg odometry from the joint encoders (Appendix A.2, ``ballu_rt.model.leg_kinematics``).
+
+- Joint angles are the encoders' (``joint_enc``: left hip, right hip, left knee, right knee); rates are their
+  finite differences, low-passed with ``estimator.joint_rate_time_constant_s`` (one count per sample is
+  0.3 rad/s of noise at 200 Hz).
+- A foot's contact point is the A.2 foot (the centre of the foot's sphere) ``contact.foot_radius_m`` below it,
+  in the world: ``p_pelvis + R·foot(q)`` − r·e_z.
+- Contact (§3.2's phases, from the kinematics and the vertical motion): the contact point within
+  ``estimator.contact_height_m`` of the floor and moving vertically slower than
+  ``estimator.contact_speed_m_per_s``.
+- Leg odometry: a foot in contact stays where it touched down (its anchor, taken from the estimate at
+  touchdown), so the pelvis is at ``anchor − R·foot(q)`` horizontally, and on the floor at z = 0 its height
+  is ``r − (R·foot(q))_z`` of the foot lowest under it: both are measurements for the pelvis filter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ballu_rt.model.leg_kinematics import LegKinematics
+
+SIDES = ("left", "right")
+
+
+@dataclass(frozen=True)
+class LegConfig:
+    kinematics: LegKinematics
+    foot_radius_m: float
+    contact_height_m: float
+    contact_speed_m_per_s: float
+    rate_time_constant_s: float
+
+    @classmethod
+    def from_robot(cls, robot: object) -> LegConfig:
+        e = robot.estimator  # type: ignore[attr-defined]
+        return cls(kinematics=LegKinematics.from_robot(robot), foot_radius_m=robot.contact.foot_radius_m,  # type: ignore[attr-defined,arg-type]
+                   contact_height_m=e.contact_height_m, contact_speed_m_per_s=e.contact_speed_m_per_s,
+                   rate_time_constant_s=e.joint_rate_time_constant_s)
+
+
+class Legs:
+    """Joint angles and rates, feet in the pelvis frame, contacts and odometry anchors."""
+
+    def __init__(self, config: LegConfig) -> None:
+        self.config = config
+        self.angle = np.full(4, math.nan)   # left hip, right hip, left knee, right knee
+        self.rate = np.zeros(4)
+        self.valid = np.zeros(4, dtype=bool)
+        self._last_t_ns = -1
+        self.feet_pelvis = np.full((2, 3), math.nan)   # A.2 feet (sphere centres), pelvis frame
+        self.foot_vel_pelvis = np.zeros((2, 3))
+        self.contact = [False, False]
+        self.anchor = np.full((2, 3), math.nan)        # world contact point of each foot in contact
+        self.samples = 0
+
+    def update_encoders(self, t_ns: int, angle_rad: np.ndarray, valid: np.ndarray) -> None:
+        """One ``joint_enc`` sample."""
+        a = np.asarray(angle_rad, dtype=float)
+        ok = np.asarray(valid, dtype=bool)
+        if self._last_t_ns >= 0 and t_ns > self._last_t_ns:
+            dt = (t_ns - self._last_t_ns) * 1e-9
+            both = ok & self.valid
+            diff = (a - self.angle + math.pi) % (2 * math.pi) - math.pi   # one turn: wrap
+            k = dt / (self.config.rate_time_constant_s + dt)
+            self.rate = np.where(both, self.rate + k * (diff / dt - self.rate), np.where(ok, self.rate, 0.0))
+        self.angle = np.where(ok, a, self.angle)
+        self.valid = ok & np.isfinite(self.angle)
+        self._last_t_ns = t_ns
+        self.samples += 1
+
+    def compute_feet(self) -> None:
+        """The feet (and their velocities) in the pelvis frame for the newest angles and rates: once per
+        estimate, not per encoder sample."""
+        k_m = self.config.kinematics
+        for leg, side in enumerate(SIDES):
+            if self.valid[leg] and self.valid[2 + leg]:
+                q_h, q_k = self.angle[leg], self.angle[2 + leg]
+                self.feet_pelvis[leg] = k_m.foot(q_h, q_k, side)
+                self.foot_vel_pelvis[leg] = k_m.foot_velocity(q_h, q_k, self.rate[leg], self.rate[2 + leg])
+            else:
+                self.feet_pelvis[leg] = math.nan
+
+    def leg_valid(self, leg: int) -> bool:
+        return bool(self.valid[leg] and self.valid[2 + leg])
+
+    def feet_world(self, pelvis_pos: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+        """Each foot's contact point in the world (NaN for a leg without valid encoders)."""
+        out = pelvis_pos + self.feet_pelvis @ rotation.T
+        out[:, 2] -= self.config.foot_radius_m
+        return out
+
+    def foot_vertical_speed(self, leg: int, pelvis_vel: np.ndarray, omega_world: np.ndarray,
+                            rotation: np.ndarray) -> float:
+        """d/dt of the foot's world z: pelvis velocity + ω × (R·foot) + R·(J·q̇)."""
+        r_foot = rotation @ self.feet_pelvis[leg]
+        return float(pelvis_vel[2] + omega_world[0] * r_foot[1] - omega_world[1] * r_foot[0]
+                     + rotation[2] @ self.foot_vel_pelvis[leg])
+
+    def update_contacts(self, pelvis_pos: np.ndarray, pelvis_vel: np.ndarray, omega_world: np.ndarray,
+                        rotation: np.ndarray) -> list[bool]:
+        """Contacts from the kinematics and the vertical motion; anchors set at touchdown, cleared at
+        lift-off."""
+        c = self.config
+        feet = self.feet_world(pelvis_pos, rotation)
+        for leg in (0, 1):
+            if not self.leg_valid(leg):
+                self.contact[leg] = False
+                self.anchor[leg] = math.nan
+                continue
+            low = feet[leg, 2] < c.contact_height_m
+            slow = abs(self.foot_vertical_speed(leg, pelvis_vel, omega_world, rotation)) < c.contact_speed_m_per_s
+            touching = bool(low and (slow or self.contact[leg]))  # a foot on the floor stays on it while low
+            if touching and not self.contact[leg]:
+                self.anchor[leg] = feet[leg]
+                self.anchor[leg, 2] = 0.0
+            elif not touching:
+                self.anchor[leg] = math.nan
+            self.contact[leg] = touching
+        return self.contact
+
+    def odometry(self, rotation: np.ndarray) -> np.ndarray | None:
+        """The pelvis position the feet in contact imply, or None without contact: x, y from the anchors
+        (the mean over the feet in contact), z from the foot lowest under the pelvis (the one that carries
+        it: a foot being lifted implies a pelvis too low)."""
+        xy, lowest = [], math.inf
+        for leg in (0, 1):
+            if self.leg_valid(leg):
+                r_foot = rotation @ self.feet_pelvis[leg]
+                lowest = min(lowest, float(r_foot[2]))
+                if self.contact[leg]:
+                    xy.append(self.anchor[leg, :2] - r_foot[:2])
+        if not xy:
+            return None
+        p = np.empty(3)
+        p[:2] = xy[0] if len(xy) == 1 else 0.5 * (xy[0] + xy[1])
+        p[2] = self.config.foot_radius_m - lowest
+        return p
