@@ -6,12 +6,12 @@
 #   ballu-rt up config/hil-data-driven.yaml --duration 30   # the same stack with the trained controller
 #
 #   sim_bridge ── hil_sensors ──▶ sensor_poller (emulated ISM330DHCX, 2× VL53L0X, 4× AM4096 on an emulated
-#       ▲                          I²C bus at hardware.i2c_clock_hz) ── imu, tof, joint_enc ──▶ logger
-#       │                                                                           (and the estimator, later)
-#       └──── servo_cmd ◀── servo_driver (fake sysfs PWM tree) ◀── knee_cmd ◀── controller ◀── state
+#       ▲                          I²C bus at hardware.i2c_clock_hz) ── imu, tof, joint_enc ──▶ estimator, logger
+#       │                                                                                        │ state
+#       └──── servo_cmd ◀── servo_driver (fake sysfs PWM tree) ◀── knee_cmd ◀── controller ◀──────┘
 #
-# The state source is the simulator's truth (the bridge writes `state`) until the on-board estimator exists
-# (issue 14); then it is the estimator, reading the poller's samples. Robot: ballu2, the robot the shipped
+# The state source is the on-board estimator (ballu_rt.nodes.estimator, issue 14) on the poller's samples; the
+# simulator's truth stays on `sim_truth` (logged, for comparison). Robot: ballu2, the robot the shipped
 # data-driven controller was trained on; its hardware section is BALLU3's board.
 namespace: hil
 channels: channels.yaml
@@ -42,6 +42,14 @@ processes:
     writes: [servo_cmd]
     rt_priority: 70
     after: [logger]
+  estimator:
+    module: ballu_rt.nodes.estimator
+    rate_hz: 100                  # one state per control period (the controller's rate)
+    args: [--robot, ballu2]
+    reads: [imu, tof, joint_enc, knee_cmd]
+    writes: [state]
+    rt_priority: 55
+    after: [sensor_poller]
   controller:
     module: ballu_rt.nodes.controller
     rate_hz: 100
@@ -52,10 +60,10 @@ processes:
     after: [servo_driver]
   sim_bridge:
     module: ballu_rt.nodes.sim_bridge
-    after: [logger, sensor_poller, servo_driver, controller]
+    after: [logger, sensor_poller, estimator, servo_driver, controller]
     args: [--robot, ballu2, --mode, "2d", --seed, "0", --realtime, --servo-input, servo_cmd]
     reads: [servo_cmd]
-    writes: [clock, hil_sensors, sim_truth, state, sim_forces, sim_qpos, sim_info]
+    writes: [clock, hil_sensors, sim_truth, sim_forces, sim_qpos, sim_info]   # truth on sim_truth only
     required: true              # when the simulation ends (its duration), the run ends
 after_stop:
   - module: ballu_rt.cli

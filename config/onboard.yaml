@@ -5,10 +5,8 @@
 # The sensor poller reads the IMU, the two ToF sensors and the four encoders on /dev/i2c-<hardware.i2c_bus>
 # (C++ drivers; rates from the robot file), the servo driver drives the two knee servos on the Pi's hardware
 # PWM (/sys/class/pwm, `dtoverlay=pwm-2chan`) with its watchdog, and the controller runs at 100 Hz; all three
-# with real-time priority where permitted (the unit sets LimitRTPRIO=90). The state source is still missing:
-# the on-board estimator (issue 14) will write `state` from imu, tof and joint_enc; until then `state` is
-# declared external (a hand-started estimator or the sync daemon's mirror may write it), and the pattern
-# generator, which needs no state, walks.
+# with real-time priority where permitted (the unit sets LimitRTPRIO=90). The on-board estimator
+# (ballu_rt.nodes.estimator, §2.3.4) writes `state` from imu, tof and joint_enc at the control rate.
 namespace: robot
 channels: channels.yaml
 clock: wall
@@ -16,7 +14,7 @@ run_dir: out/robot
 defaults:
   restart: {policy: always, backoff_s: 0.2, backoff_max_s: 5.0, max_restarts: 10, window_s: 60}
   stop_timeout_s: 3.0
-external_writers: [state, teleop]
+external_writers: [teleop]
 processes:
   sensor_poller:
     module: ballu_rt.nodes.sensor_poller
@@ -30,6 +28,14 @@ processes:
     reads: [knee_cmd]
     writes: [servo_cmd]
     rt_priority: 70
+    watchdog_s: 1.0
+  estimator:
+    module: ballu_rt.nodes.estimator
+    rate_hz: 100                  # one state per control period
+    args: [--robot, ballu3]
+    reads: [imu, tof, joint_enc, knee_cmd]
+    writes: [state]
+    rt_priority: 55
     watchdog_s: 1.0
   controller:
     module: ballu_rt.nodes.controller
