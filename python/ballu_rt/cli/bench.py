@@ -32,6 +32,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s.add_argument("--quick", action="store_true", help="fewer samples: a smoke run (about 30 s)")
     add_quiet(s)
     s.set_defaults(func=_sync)
+    e = sub.add_parser("estimation", help="the on-board estimator: cost, errors vs truth, walking on it",
+                       description="Update cost per IMU sample and per control period (with the Pi Zero 2 W "
+                                   "estimate of benchmarks/hw), RMS errors against the simulator's truth, "
+                                   "and walking on the estimate vs on the truth, same seeds.")
+    add_out(e, "the results to FILE (JSON), e.g. benchmarks/results/estimation.json (required)", kind="FILE",
+            old=("--json",))
+    e.add_argument("--quick", action="store_true", help="one seed, 20 s walks (about 30 s)")
+    add_quiet(e)
+    e.set_defaults(func=_estimation)
 
 
 def _run_script(name: str, args: argparse.Namespace, extra: list[str]) -> int:
@@ -49,6 +58,10 @@ def _run_script(name: str, args: argparse.Namespace, extra: list[str]) -> int:
     if args.quiet:
         cmd.append("--quiet")
     return subprocess.call(cmd + extra)
+
+
+def _estimation(args: argparse.Namespace) -> int:
+    return _run_script("estimation", args, [])
 
 
 def _sync(args: argparse.Namespace) -> int:
