@@ -75,13 +75,13 @@ class Legs:
         """The feet (and their velocities) in the pelvis frame for the newest angles and rates: once per
         estimate, not per encoder sample."""
         k_m = self.config.kinematics
-        for leg, side in enumerate(SIDES):
-            if self.valid[leg] and self.valid[2 + leg]:
-                q_h, q_k = self.angle[leg], self.angle[2 + leg]
-                self.feet_pelvis[leg] = k_m.foot(q_h, q_k, side)
-                self.foot_vel_pelvis[leg] = k_m.foot_velocity(q_h, q_k, self.rate[leg], self.rate[2 + leg])
-            else:
-                self.feet_pelvis[leg] = math.nan
+        q_h, q_k, dq_h, dq_k = self.angle[:2], self.angle[2:], self.rate[:2], self.rate[2:]
+        feet = k_m.foot(q_h, q_k, "left")        # both legs in one call; the right hip's y below
+        feet[1, 1] = k_m.hip("right")[1]
+        vel = k_m.foot_velocity(q_h, q_k, dq_h, dq_k)
+        ok = self.valid[:2] & self.valid[2:]
+        self.feet_pelvis = np.where(ok[:, None], feet, math.nan)
+        self.foot_vel_pelvis = np.where(ok[:, None], vel, 0.0)
 
     def leg_valid(self, leg: int) -> bool:
         return bool(self.valid[leg] and self.valid[2 + leg])
