@@ -40,7 +40,8 @@ SHARED = {"_core", "__init__"}  # the C++ extension (the bus's core) and the pac
 #: What must never be imported on the robot (a Raspberry Pi Zero 2 W with the core install).
 HEAVY = ("torch", "sklearn", "mujoco", "cv2")
 #: The robot side: everything that runs on the Pi.
-ROBOT_SIDE = ("bus", "node", "state", "control", "estimation", "hw", "sync", "nodes.controller", "nodes.estimator",
+ROBOT_SIDE = ("bus", "node", "state", "control", "estimation", "hw", "sync", "nodes.controller",
+              "nodes.estimator",
               "nodes.teleop", "nodes.knee_command", "nodes.sensor_poller", "nodes.servo_driver")
 #: Not in the core install (pyproject's extras): `ballu-rt --help` must not need any of them.
 EXTRAS = (*HEAVY, "matplotlib", "mcap", "gymnasium", "imageio", "scipy", "filterpy", "stable_baselines3")

@@ -9,13 +9,14 @@
   hw bench's scaling (benchmarks/hw/run.py: this machine's 7-Zip single-thread MIPS against the Zero 2 W's
   835): the fraction of one Pi core at 100 Hz;
 - RMS errors of the estimate against the simulator's truth (pelvis height, pitch, forward and vertical
-  velocity, foot x relative to the pelvis, foot height) and the contact agreement, over walks with the sensors'
-  noise and bias of the robot file (``ballu_rt.eval.on_estimate``);
+  velocity, foot x relative to the pelvis, foot height) and the contact agreement, over walks with the
+  sensors' noise and bias of the robot file (``ballu_rt.eval.on_estimate``);
 - walking on the estimate vs on the truth, same seeds: speed after the settle window, pelvis height band,
   sink-downs, for the data-driven controller (the shipped model, 0.18 m/s, speed trim 0.5 as in
   config/hil-data-driven.yaml) and the pattern generator.
 
-Goal (issue 14): on the estimate ≥ 90 % of the speed on truth, no sink-down, the estimator < 2 % of one Pi core.
+Goal (issue 14): on the estimate ≥ 90 % of the speed on truth, no sink-down, the estimator < 2 % of one Pi
+core.
 """
 
 from __future__ import annotations
@@ -80,14 +81,16 @@ def main(argv: list[str] | None = None) -> int:
 
     seeds = [0] if a.quick else [0, 1, 2]
     duration_s = 20.0 if a.quick else 40.0
-    controllers = {"data-driven": {"controller": "data-driven", "speed_m_per_s": 0.18, "speed_trim_gain": 0.5},
+    controllers = {"data-driven": {"controller": "data-driven", "speed_m_per_s": 0.18,
+                                   "speed_trim_gain": 0.5},
                    "pattern": {"controller": "pattern"}}
     runs: dict[str, dict[str, list[Any]]] = {c: {"truth": [], "estimate": []} for c in controllers}
     bar = tqdm(total=len(seeds) * len(controllers) * 2, desc="walks", unit="walk", disable=a.quiet)
     for name, kw in controllers.items():
         for seed in seeds:
             for on in ("truth", "estimate"):
-                runs[name][on].append(walk_on_estimate("ballu2", on=on, duration_s=duration_s, seed=seed, **kw))
+                runs[name][on].append(walk_on_estimate("ballu2", on=on, duration_s=duration_s, seed=seed,
+                                                       **kw))
                 bar.update(1)
     bar.close()
     per_imu_us = imu_cost_us(2000 if a.quick else 6000)
@@ -131,7 +134,8 @@ def main(argv: list[str] | None = None) -> int:
         "rms_errors_vs_truth": errors,
         "walking_on_estimate_vs_truth": walking,
         "goals": {"speed_fraction_data_driven": dd["speed_fraction"],
-                  "speed_goal_met": bool(dd["speed_fraction"] and dd["speed_fraction"] >= GOAL_SPEED_FRACTION),
+                  "speed_goal_met": bool(dd["speed_fraction"]
+                                         and dd["speed_fraction"] >= GOAL_SPEED_FRACTION),
                   "no_sink_down": dd["sink_downs_on_estimate"] == 0,
                   "cpu_goal_met": bool(factor and core_here * factor < GOAL_PI_CORE_FRACTION)},
     }
@@ -139,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     Path(a.out).write_text(json.dumps(result, indent=2) + "\n")
     pi = result["pi_zero_2w_estimate"]["fraction_of_one_core"]
     print(f"estimation: {per_imu_us:.0f} µs per IMU sample, {period_us:.0f} µs per control period "
-          f"({core_here * 100:.1f} % of a core here" + (f", Pi Zero 2 W ≈ {pi * 100:.0f} %" if pi else "") + "); "
+          f"({core_here * 100:.1f} % of a core here"
+          + (f", Pi Zero 2 W ≈ {pi * 100:.0f} %" if pi else "") + "); "
           f"data-driven on the estimate {dd['mean_speed_on_estimate_m_per_s']:.3f} m/s vs "
           f"{dd['mean_speed_on_truth_m_per_s']:.3f} on truth; results in {a.out}")
     return 0

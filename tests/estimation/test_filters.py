@@ -28,7 +28,8 @@ def kf_config(**changes: float) -> PelvisFilterConfig:
     return dataclasses.replace(PelvisFilterConfig.from_robot(ROBOT), **changes)
 
 
-def simulate_vertical(kf: PelvisFilter, rng: np.random.Generator, *, steps: int, dt: float, jerk_density: float,
+def simulate_vertical(kf: PelvisFilter, rng: np.random.Generator, *, steps: int, dt: float,
+                      jerk_density: float,
                       accel_sigma: float, height_sigma: float, tof_every: int) -> list[float]:
     """Truth from the filter's own model (white jerk), noisy accel and height: the normalised error of the
     height at the end of each ToF period."""
@@ -36,7 +37,8 @@ def simulate_vertical(kf: PelvisFilter, rng: np.random.Generator, *, steps: int,
     nees = []
     for i in range(steps):
         jerk = rng.standard_normal() * jerk_density / math.sqrt(dt)
-        p, v, a = p + v * dt + 0.5 * a * dt * dt + jerk * dt ** 3 / 6, v + a * dt + 0.5 * jerk * dt * dt, a + jerk * dt
+        p, v, a = (p + v * dt + 0.5 * a * dt * dt + jerk * dt ** 3 / 6, v + a * dt + 0.5 * jerk * dt * dt,
+                   a + jerk * dt)
         kf.predict(dt)
         kf.update_accel(np.array([0.0, 0.0, a + rng.standard_normal() * accel_sigma]))
         if i % tof_every == 0:
@@ -55,7 +57,8 @@ def test_the_pelvis_filter_is_consistent_nees_within_chi2_bounds() -> None:
     finals = []
     for _ in range(200):
         kf = PelvisFilter(cfg)
-        nees = simulate_vertical(kf, rng, steps=300, dt=0.01, jerk_density=cfg.jerk_noise_m_per_s3_per_sqrt_hz,
+        nees = simulate_vertical(kf, rng, steps=300, dt=0.01,
+                                 jerk_density=cfg.jerk_noise_m_per_s3_per_sqrt_hz,
                                  accel_sigma=0.05, height_sigma=0.02, tof_every=3)
         finals.append(nees[-1])
     total = float(np.sum(finals))
@@ -81,7 +84,7 @@ def test_an_overconfident_filter_fails_the_nees_test() -> None:
 
 @pytest.mark.parametrize("rpy_deg", [(0, 0, 0), (0, -15, 0), (8, -20, 30), (-12, 10, -90)])
 @pytest.mark.parametrize("sensor", [0, 1])
-def test_tilt_compensation_is_exact_for_a_known_tilt(rpy_deg: tuple[float, float, float], sensor: int) -> None:
+def test_tilt_compensation_is_exact_for_a_known_tilt(rpy_deg: tuple[float, ...], sensor: int) -> None:
     """A beam from a tilted pelvis at a known height: the range along it, back to the height, exactly."""
     s = ROBOT.sensors
     mount = np.array([s.tof_left_position_m, s.tof_right_position_m][sensor])
@@ -197,7 +200,8 @@ def test_a_stale_tof_sample_is_dropped_and_a_silent_tof_is_reported() -> None:
     assert bool(rec["pelvis_valid"]) and rec["pelvis_pos_m"][2] == pytest.approx(height, abs=0.005)
     # without the encoders too, nothing measures the height: the pelvis group is invalid
     est.write(rec, later + 10 * est.inputs["joint_enc"].period_ns * int(ROBOT.estimator.stale_after_periods))
-    assert not bool(rec["pelvis_valid"]) and not bool(rec["feet_valid"]) and not bool(rec["orientation_valid"])
+    assert not bool(rec["pelvis_valid"]) and not bool(rec["feet_valid"])
+    assert not bool(rec["orientation_valid"])
 
 
 def test_an_outlier_is_gated_and_the_gate_is_a_knob() -> None:

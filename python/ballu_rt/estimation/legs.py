@@ -111,7 +111,8 @@ class Legs:
                 self.anchor[leg] = math.nan
                 continue
             low = feet[leg, 2] < c.contact_height_m
-            slow = abs(self.foot_vertical_speed(leg, pelvis_vel, omega_world, rotation)) < c.contact_speed_m_per_s
+            speed = self.foot_vertical_speed(leg, pelvis_vel, omega_world, rotation)
+            slow = abs(speed) < c.contact_speed_m_per_s
             touching = bool(low and (slow or self.contact[leg]))  # a foot on the floor stays on it while low
             if touching and not self.contact[leg]:
                 self.anchor[leg] = feet[leg]

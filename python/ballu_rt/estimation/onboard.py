@@ -75,7 +75,8 @@ class EstimatorConfig:
         axes = np.array([s.tof_left_axis, s.tof_right_axis], dtype=float)
         imu_ns = round(1e9 / s.imu_sample_rate_hz)
         tof_ns = round(h.tof_timing_budget_ms * 1e6)
-        return cls(orientation=OrientationConfig.from_robot(robot), pelvis=PelvisFilterConfig.from_robot(robot),
+        return cls(orientation=OrientationConfig.from_robot(robot),
+                   pelvis=PelvisFilterConfig.from_robot(robot),
                    legs=LegConfig.from_robot(robot), imu_rotation=rotation_from_rpy(*s.imu_rpy_rad),
                    tof_mounts_m=np.array([s.tof_left_position_m, s.tof_right_position_m], dtype=float),
                    tof_axes=axes / np.linalg.norm(axes, axis=1, keepdims=True),
@@ -112,7 +113,8 @@ class OnboardEstimator:
 
     # -- inputs ---------------------------------------------------------------------------------------------
     def imu(self, t_ns: int, accel_m_per_s2: Any, gyro_rad_per_s: Any) -> None:
-        """One IMU sample (IMU frame): orientation, then the Kalman filter's predict and accelerometer update."""
+        """One IMU sample (IMU frame): orientation, then the Kalman filter's predict and accelerometer
+        update."""
         health = self.inputs["imu"]
         if t_ns <= self.t_ns:
             health.dropped += 1
@@ -123,7 +125,7 @@ class OnboardEstimator:
         f_t = (float(f[0]), float(f[1]), float(f[2]))
         dt = (t_ns - self.t_ns) * 1e-9 if self.t_ns >= 0 else 0.0
         if dt > self.config.stale_after_periods * health.period_ns * 1e-9:
-            dt = 0.0   # after a gap: do not integrate across it (the filters' covariances did not grow either)
+            dt = 0.0   # after a gap: do not integrate across it
         self.attitude.update((float(w[0]), float(w[1]), float(w[2])), f_t, dt)
         self.rotation = self.attitude.rotation()
         self.pelvis.predict(dt)
@@ -139,7 +141,8 @@ class OnboardEstimator:
         health = self.inputs[name]
         health.samples += 1
         late = self.t_ns >= 0 and self.t_ns - t_ns > self.config.stale_after_periods * health.period_ns
-        if (int(range_status) != TOF_VALID or not math.isfinite(range_m) or late or not self.attitude.initialised
+        if (int(range_status) != TOF_VALID or not math.isfinite(range_m) or late
+                or not self.attitude.initialised
                 or not 0.0 < range_m <= self.config.tof_max_range_m):
             health.dropped += 1
             return False

@@ -50,7 +50,8 @@ class OrientationConfig:
                    rest_rate_rad_per_s=e.gyro_bias_rest_rate_rad_per_s,
                    rest_accel_m_per_s2=e.gyro_bias_rest_accel_m_per_s2, rest_s=e.gyro_bias_rest_s,
                    bias_time_constant_s=e.gyro_bias_time_constant_s,
-                   gyro_noise_rad_per_s=s.imu_gyro_noise_rad_per_s, accel_noise_m_per_s2=s.imu_accel_noise_m_per_s2,
+                   gyro_noise_rad_per_s=s.imu_gyro_noise_rad_per_s,
+                   accel_noise_m_per_s2=s.imu_accel_noise_m_per_s2,
                    gyro_bias_range_rad_per_s=s.imu_gyro_bias_range_rad_per_s)
 
 
@@ -87,7 +88,8 @@ class ComplementaryFilter:
         self.initialised = True
         self.tilt_var = (self.config.accel_noise_m_per_s2 / self.config.gravity_m_per_s2) ** 2
 
-    def update(self, gyro: tuple[float, float, float], accel: tuple[float, float, float], dt_s: float) -> None:
+    def update(self, gyro: tuple[float, float, float], accel: tuple[float, float, float],
+               dt_s: float) -> None:
         """One IMU sample (pelvis frame: rate in rad/s, specific force in m/s², +g up at rest), ``dt_s`` since
         the previous one."""
         c = self.config

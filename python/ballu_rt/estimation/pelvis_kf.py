@@ -1,7 +1,8 @@
 """The pelvis position, velocity and acceleration by a Kalman filter (§2.3.4, Fig. 2.18; [32]).
 
 ``filterpy.kalman.KalmanFilter`` on the state ``[p, v, a]`` per world axis (x, y, z: nine states, the axes
-uncoupled), a constant-acceleration model driven by white jerk (``estimator.jerk_noise_m_per_s3_per_sqrt_hz``).
+uncoupled), a constant-acceleration model driven by white jerk
+(``estimator.jerk_noise_m_per_s3_per_sqrt_hz``).
 Measurements:
 
 - the accelerometer, once per IMU sample: the world acceleration ``R·f − g·e_z`` (R from the complementary

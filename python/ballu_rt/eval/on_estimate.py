@@ -74,12 +74,13 @@ def walk_on_estimate(robot: str = "ballu2", *, controller: str = "data-driven", 
     if on not in ("estimate", "truth"):
         raise ValueError(f"on must be 'estimate' or 'truth', got {on!r}")
     sim = BalluSim(robot, "2d", overrides=overrides)
-    ctrl = make_controller(controller, speed_m_per_s=speed_m_per_s, speed_trim_gain=speed_trim_gain, seed=seed)
+    ctrl = make_controller(controller, speed_m_per_s=speed_m_per_s, speed_trim_gain=speed_trim_gain,
+                           seed=seed)
     sensors = SensorSuite.from_robot(sim.robot, sim.model, seed=seed, ideal=ideal_sensors)
     est = OnboardEstimator.from_robot(sim.robot)
     dtype = state_dtype()
     rec_t, rec_e = np.zeros((), dtype), np.zeros((), dtype)
-    obs = sim.reset(seed=seed)
+    sim.reset(seed=seed)
     trace = Trace(mode=sim.mode, robot=sim.robot.name, control_period_s=sim.control_period_s)
     trace.record(sim)
     steps = round(duration_s / sim.control_period_s)
@@ -114,7 +115,7 @@ def walk_on_estimate(robot: str = "ballu2", *, controller: str = "data-driven", 
             break
         state = observation_dict(rec_e) if on == "estimate" else observation_dict(rec_t)
         cmd = ctrl(sim.time_s, state)
-        obs = sim.step(cmd)
+        sim.step(cmd)
         trace.record(sim)
     settle, _ = settle_window(duration_s, settle_s)
     summary = summarize(trace.as_dict(), leg_length_m=sim.leg_length_m, mode="2d", settle_s=settle)

@@ -39,7 +39,8 @@ class EstimatorNode(Node):
 
     @classmethod
     def add_arguments(cls, parser: argparse.ArgumentParser) -> None:
-        add_robot(parser, DEFAULT_ROBOT, what=", for the sensor mounts, leg lengths and the estimator's tuning")
+        add_robot(parser, DEFAULT_ROBOT,
+                  what=", for the sensor mounts, leg lengths and the estimator's tuning")
         add_set(parser)
 
     @classmethod
