@@ -22,8 +22,6 @@ import numpy as np
 
 from ballu_rt.model.leg_kinematics import LegKinematics
 
-SIDES = ("left", "right")
-
 
 @dataclass(frozen=True)
 class LegConfig:

@@ -146,11 +146,6 @@ class PelvisFilter:
         else:
             self.kf.update(p[:2].reshape(2, 1), R=self.r_odo2, H=self.h_xy)
 
-    def shift_horizontal(self, dx_m: float, dy_m: float) -> None:
-        """Move the horizontal position estimate (a new odometry anchor, used by the caller)."""
-        self.kf.x[POS[0], 0] += dx_m
-        self.kf.x[POS[1], 0] += dy_m
-
     @property
     def position(self) -> np.ndarray:
         return self.kf.x[list(POS), 0]
