@@ -83,11 +83,12 @@ def test_good_values_still_parse() -> None:
 
 def _node_classes() -> list[type]:
     from ballu_rt.nodes.controller import ControllerNode
+    from ballu_rt.nodes.estimator import EstimatorNode
     from ballu_rt.nodes.logger import LoggerNode
     from ballu_rt.nodes.sim_bridge import SimBridgeNode
     from ballu_rt.nodes.teleop import TeleopNode
 
-    return [ControllerNode, LoggerNode, SimBridgeNode, TeleopNode]
+    return [ControllerNode, EstimatorNode, LoggerNode, SimBridgeNode, TeleopNode]
 
 
 NODE_CASES = [
@@ -171,7 +172,7 @@ def _parsers(*, leaves_only: bool = False,
 
 #: Every benchmark script with a command line (each has ``build_parser()``).
 BENCHMARKS = ("bus/run.py", "sim/bench_sim.py", "learn/bench_learn.py", "learn/bench_selection.py",
-              "supervisor/run.py")
+              "supervisor/run.py", "estimation/run.py")
 
 
 def _benchmark(rel: str) -> Any:
@@ -222,6 +223,7 @@ N, R, S, D, T, OUT, SD, SDS, Q, V = ("namespace", "robot", "set", "duration", "s
 EXPECTED: dict[str, set[str]] = {
     "ballu-rt": {V},
     "ballu-rt bench bus": {OUT, Q}, "ballu-rt bench sync": {OUT, Q},
+    "ballu-rt bench estimation": {OUT, Q},
     "ballu-rt bus create": {N, Q}, "ballu-rt bus inspect": {N, Q}, "ballu-rt bus remove": {N, Q},
     "ballu-rt bus list": {N, Q}, "ballu-rt bus echo": {N, D, Q}, "ballu-rt bus hz": {N, D, Q},
     "ballu-rt eval": {OUT, R, S, D, T, SDS, Q},
@@ -237,10 +239,10 @@ EXPECTED: dict[str, set[str]] = {
     "ballu-rt up": {N, OUT, D, Q}, "ballu-rt status": {N, Q}, "ballu-rt stop": {N, Q},
     "ballu-rt restart": {N, Q}, "ballu-rt logs": {N, Q},
     "ControllerNode": {N, Q, V, R}, "LoggerNode": {N, Q, V, OUT}, "SimBridgeNode": {N, Q, V, R, SD, S, D},
-    "TeleopNode": {N, Q, V},
+    "TeleopNode": {N, Q, V}, "EstimatorNode": {N, Q, V, R, S},
     "benchmarks/bus/run.py": {OUT, Q}, "benchmarks/sim/bench_sim.py": {OUT, D, Q},
     "benchmarks/learn/bench_learn.py": {OUT, Q}, "benchmarks/learn/bench_selection.py": {OUT, Q},
-    "benchmarks/supervisor/run.py": {OUT, Q},
+    "benchmarks/supervisor/run.py": {OUT, Q}, "benchmarks/estimation/run.py": {OUT, Q},
 }
 
 

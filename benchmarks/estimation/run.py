@@ -33,8 +33,17 @@ import numpy as np
 from tqdm import tqdm
 
 REPO = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(REPO / "benchmarks" / "hw"))
-from run import ZERO2W_7ZIP_MIPS_1CORE, seven_zip_mips  # noqa: E402  (the hw bench's scaling, reused)
+
+
+def _hw_bench() -> Any:
+    """benchmarks/hw/run.py as a module: its Pi Zero 2 W scaling is reused, not copied."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("ballu_bench_hw_run", REPO / "benchmarks" / "hw" / "run.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 GOAL_SPEED_FRACTION = 0.9
 GOAL_PI_CORE_FRACTION = 0.02
@@ -71,12 +80,19 @@ def walk_row(run: Any) -> dict[str, Any]:
             "sink_down_events": s["sink_down_events"], "distance_m": s["distance_m"]}
 
 
+def build_parser() -> argparse.ArgumentParser:
+    from ballu_rt.config.cli_options import add_out, add_quiet
+
+    parser = argparse.ArgumentParser(prog="benchmarks/estimation/run.py", description=__doc__.splitlines()[0])
+    add_out(parser, "the results to FILE (JSON)", kind="FILE",
+            default=REPO / "benchmarks" / "results" / "estimation.json")
+    parser.add_argument("--quick", action="store_true", help="one seed, 20 s walks (about 30 s)")
+    add_quiet(parser)
+    return parser
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", required=True, help="the results, JSON")
-    p.add_argument("--quick", action="store_true", help="one seed, 20 s walks (about 30 s)")
-    p.add_argument("-q", "--quiet", action="store_true")
-    a = p.parse_args(argv)
+    a = build_parser().parse_args(argv)
     from ballu_rt.eval.on_estimate import walk_on_estimate
 
     seeds = [0] if a.quick else [0, 1, 2]
@@ -95,8 +111,9 @@ def main(argv: list[str] | None = None) -> int:
     bar.close()
     per_imu_us = imu_cost_us(2000 if a.quick else 6000)
     period_us = float(np.median([r.update_us_per_period for c in runs.values() for r in c["estimate"]]))
-    mips = seven_zip_mips()
-    factor = mips / ZERO2W_7ZIP_MIPS_1CORE if mips else None
+    hw_bench = _hw_bench()
+    mips = hw_bench.seven_zip_mips()
+    factor = mips / hw_bench.ZERO2W_7ZIP_MIPS_1CORE if mips else None
     core_here = period_us * 1e-6 * CONTROL_RATE_HZ
     walking: dict[str, Any] = {}
     for name, both in runs.items():
