@@ -202,6 +202,9 @@ estimator:                           # the on-board state estimator (§2.3.4, Fi
   gyro_bias_rest_accel_m_per_s2: 0.3  # estimated: ... and | |f| − g | within this (no walking acceleration)
   gyro_bias_rest_s: 0.3              # estimated: at rest for this long before the bias is learnt
   gyro_bias_time_constant_s: 0.5     # estimated: low-pass of the bias estimate while at rest
+  gyro_bias_walking_time_constant_s: 10.0  # estimated (tests/estimation): while walking, the complementary
+                                           # filter's integral term learns the bias with k_i = 1/(τ·this): ten
+                                           # steps, slow against the tilt loop's τ (no overshoot to speak of)
   jerk_noise_m_per_s3_per_sqrt_hz: 30.0  # estimated (tests/estimation): the Kalman filter's constant-acceleration
                                          # model, white jerk of this density; foot strikes change the pelvis
                                          # acceleration by ≈ 10 m/s² within tens of ms

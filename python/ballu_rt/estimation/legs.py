@@ -5,9 +5,9 @@
   0.3 rad/s of noise at 200 Hz).
 - A foot's contact point is the A.2 foot (the centre of the foot's sphere) ``contact.foot_radius_m`` below it,
   in the world: ``p_pelvis + R·foot(q)`` − r·e_z.
-- Contact (§3.2's phases, from the kinematics and the vertical motion): the contact point within
-  ``estimator.contact_height_m`` of the floor and moving vertically slower than
-  ``estimator.contact_speed_m_per_s``.
+- Contact (§3.2's phases, from the kinematics and the vertical motion): touchdown when the contact point is
+  within ``estimator.contact_height_m`` of the floor and moves vertically slower than
+  ``estimator.contact_speed_m_per_s``; lift-off when it rises above that height.
 - Leg odometry: a foot in contact stays where it touched down (its anchor, taken from the estimate at
   touchdown), so the pelvis is at ``anchor − R·foot(q)`` horizontally, and on the floor at z = 0 its height
   is ``r − (R·foot(q))_z`` of the foot lowest under it: both are measurements for the pelvis filter.
@@ -49,7 +49,8 @@ class Legs:
         self.valid = np.zeros(4, dtype=bool)
         self._last_t_ns = -1
         self.feet_pelvis = np.full((2, 3), math.nan)   # A.2 feet (sphere centres), pelvis frame
-        self.foot_vel_pelvis = np.zeros((2, 3))
+        self._r_feet = np.full((2, 3), math.nan)   # R·foot at the last estimate, and its time
+        self._feet_t_ns = -1
         self.contact = [False, False]
         self.anchor = np.full((2, 3), math.nan)        # world contact point of each foot in contact
         self.samples = 0
@@ -70,16 +71,12 @@ class Legs:
         self.samples += 1
 
     def compute_feet(self) -> None:
-        """The feet (and their velocities) in the pelvis frame for the newest angles and rates: once per
-        estimate, not per encoder sample."""
+        """The feet in the pelvis frame for the newest angles: once per estimate, not per encoder sample."""
         k_m = self.config.kinematics
-        q_h, q_k, dq_h, dq_k = self.angle[:2], self.angle[2:], self.rate[:2], self.rate[2:]
-        feet = k_m.foot(q_h, q_k, "left")        # both legs in one call; the right hip's y below
+        feet = k_m.foot(self.angle[:2], self.angle[2:], "left")   # both legs in one call; the right hip's y:
         feet[1, 1] = k_m.hip("right")[1]
-        vel = k_m.foot_velocity(q_h, q_k, dq_h, dq_k)
         ok = self.valid[:2] & self.valid[2:]
         self.feet_pelvis = np.where(ok[:, None], feet, math.nan)
-        self.foot_vel_pelvis = np.where(ok[:, None], vel, 0.0)
 
     def leg_valid(self, leg: int) -> bool:
         return bool(self.valid[leg] and self.valid[2 + leg])
@@ -90,27 +87,31 @@ class Legs:
         out[:, 2] -= self.config.foot_radius_m
         return out
 
-    def foot_vertical_speed(self, leg: int, pelvis_vel: np.ndarray, omega_world: np.ndarray,
-                            rotation: np.ndarray) -> float:
-        """d/dt of the foot's world z: pelvis velocity + ω × (R·foot) + R·(J·q̇)."""
-        r_foot = rotation @ self.feet_pelvis[leg]
-        return float(pelvis_vel[2] + omega_world[0] * r_foot[1] - omega_world[1] * r_foot[0]
-                     + rotation[2] @ self.foot_vel_pelvis[leg])
-
-    def update_contacts(self, pelvis_pos: np.ndarray, pelvis_vel: np.ndarray, omega_world: np.ndarray,
-                        rotation: np.ndarray) -> list[bool]:
+    def update_contacts(self, t_ns: int, pelvis_pos: np.ndarray, pelvis_vel: np.ndarray, rotation: np.ndarray
+                        ) -> list[bool]:
         """Contacts from the kinematics and the vertical motion; anchors set at touchdown, cleared at
-        lift-off."""
+        lift-off.
+
+        A foot's vertical speed is the pelvis's plus the change of (R·foot)_z since the last estimate (one
+        control period of lag; cheaper than the Jacobian, and the encoders' rates lag as much). A foot touches
+        down when it is low and slow, and stays in contact while it is low. Only the vertical speed: the
+        horizontal one, differenced from encoder counts, is too noisy (one count at the foot, per period, is
+        0.15 m/s)."""
         c = self.config
-        feet = self.feet_world(pelvis_pos, rotation)
+        r_feet = self.feet_pelvis @ rotation.T
+        feet = pelvis_pos + r_feet
+        feet[:, 2] -= c.foot_radius_m
+        dt = (t_ns - self._feet_t_ns) * 1e-9 if self._feet_t_ns >= 0 else 0.0
         for leg in (0, 1):
             if not self.leg_valid(leg):
                 self.contact[leg] = False
                 self.anchor[leg] = math.nan
                 continue
+            vz = float(pelvis_vel[2])
+            if dt > 0.0 and math.isfinite(self._r_feet[leg, 2]):
+                vz += (r_feet[leg, 2] - self._r_feet[leg, 2]) / dt
             low = feet[leg, 2] < c.contact_height_m
-            speed = self.foot_vertical_speed(leg, pelvis_vel, omega_world, rotation)
-            slow = abs(speed) < c.contact_speed_m_per_s
+            slow = abs(vz) < c.contact_speed_m_per_s
             touching = bool(low and (slow or self.contact[leg]))  # a foot on the floor stays on it while low
             if touching and not self.contact[leg]:
                 self.anchor[leg] = feet[leg]
@@ -118,16 +119,19 @@ class Legs:
             elif not touching:
                 self.anchor[leg] = math.nan
             self.contact[leg] = touching
+        self._feet_t_ns = t_ns
+        self._r_feet = r_feet
         return self.contact
 
-    def odometry(self, rotation: np.ndarray) -> np.ndarray | None:
+    def odometry(self) -> np.ndarray | None:
         """The pelvis position the feet in contact imply, or None without contact: x, y from the anchors
         (the mean over the feet in contact), z from the foot lowest under the pelvis (the one that carries
-        it: a foot being lifted implies a pelvis too low)."""
+        it: a foot being lifted implies a pelvis too low). For the rotation of the last
+        ``update_contacts``."""
         xy, lowest = [], math.inf
         for leg in (0, 1):
             if self.leg_valid(leg):
-                r_foot = rotation @ self.feet_pelvis[leg]
+                r_foot = self._r_feet[leg]
                 lowest = min(lowest, float(r_foot[2]))
                 if self.contact[leg]:
                     xy.append(self.anchor[leg, :2] - r_foot[:2])

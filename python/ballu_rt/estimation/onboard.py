@@ -106,6 +106,7 @@ class OnboardEstimator:
         self._legs_dirty = False
         self._world_acc = np.zeros(3)
         self._gravity = np.array([0.0, 0.0, config.gravity_m_per_s2])
+        self._imu_rotated = not np.array_equal(config.imu_rotation, np.eye(3))
 
     @classmethod
     def from_robot(cls, robot: Any) -> OnboardEstimator:
@@ -119,9 +120,10 @@ class OnboardEstimator:
         if t_ns <= self.t_ns:
             health.dropped += 1
             return
-        rot = self.config.imu_rotation
-        f = rot @ np.asarray(accel_m_per_s2, dtype=float)
-        w = rot @ np.asarray(gyro_rad_per_s, dtype=float)
+        f = np.asarray(accel_m_per_s2, dtype=float)
+        w = np.asarray(gyro_rad_per_s, dtype=float)
+        if self._imu_rotated:
+            f, w = self.config.imu_rotation @ f, self.config.imu_rotation @ w
         f_t = (float(f[0]), float(f[1]), float(f[2]))
         dt = (t_ns - self.t_ns) * 1e-9 if self.t_ns >= 0 else 0.0
         if dt > self.config.stale_after_periods * health.period_ns * 1e-9:
@@ -182,9 +184,8 @@ class OnboardEstimator:
             return
         legs.compute_feet()
         p = self.pelvis
-        contact = legs.update_contacts(p.position, p.velocity, np.asarray(self.attitude.omega_world),
-                                       self.rotation)
-        odo = legs.odometry(self.rotation)
+        contact = legs.update_contacts(self.t_ns, p.position, p.velocity, self.rotation)
+        odo = legs.odometry()
         if odo is not None:
             p.update_position(odo)
         phase = PHASE_DS if all(contact) else PHASE_SS if any(contact) else PHASE_AIR

@@ -10,7 +10,10 @@ The accelerometer speaks only while ``| |f| − g |`` is within ``estimator.acce
 
 Gyro bias at rest: while every axis of the raw rate is within ``gyro_bias_rest_rate_dps`` and the specific
 force is within ``gyro_bias_rest_accel_m_per_s2`` of g, for ``gyro_bias_rest_s``, the raw rate is the bias: it
-is low-passed into the bias estimate (``gyro_bias_time_constant_s``).
+is low-passed into the bias estimate (``gyro_bias_time_constant_s``). While walking, Mahony's integral term
+(ḃ = −k_i·e, k_i = 1/(τ·``gyro_bias_walking_time_constant_s``)) keeps learning the roll and pitch axes' bias
+from the accelerometer's correction: a robot that starts walking at once would otherwise keep a pitch error of
+bias × τ (1 dps × 1 s ≈ 1°).
 
 Plain-float arithmetic (no numpy per sample): it runs at the IMU rate on a Pi Zero 2 W.
 """
@@ -36,6 +39,7 @@ class OrientationConfig:
     rest_accel_m_per_s2: float
     rest_s: float
     bias_time_constant_s: float
+    bias_walking_time_constant_s: float
     gyro_noise_rad_per_s: float
     """One sample's white noise σ (sensors section), for the covariance."""
     accel_noise_m_per_s2: float
@@ -50,6 +54,7 @@ class OrientationConfig:
                    rest_rate_rad_per_s=e.gyro_bias_rest_rate_rad_per_s,
                    rest_accel_m_per_s2=e.gyro_bias_rest_accel_m_per_s2, rest_s=e.gyro_bias_rest_s,
                    bias_time_constant_s=e.gyro_bias_time_constant_s,
+                   bias_walking_time_constant_s=e.gyro_bias_walking_time_constant_s,
                    gyro_noise_rad_per_s=s.imu_gyro_noise_rad_per_s,
                    accel_noise_m_per_s2=s.imu_accel_noise_m_per_s2,
                    gyro_bias_range_rad_per_s=s.imu_gyro_bias_range_rad_per_s)
@@ -123,10 +128,16 @@ class ComplementaryFilter:
         if self.accel_used:
             ux, uy, uz = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
             ax, ay, az = fx / fn, fy / fn, fz / fn
+            ex, ey, ez = ay * uz - az * uy, az * ux - ax * uz, ax * uy - ay * ux
             k = 1.0 / c.time_constant_s
-            wx += k * (ay * uz - az * uy)
-            wy += k * (az * ux - ax * uz)
-            wz += k * (ax * uy - ay * ux)
+            wx += k * ex
+            wy += k * ey
+            wz += k * ez
+            if self.at_rest_s < c.rest_s:   # walking: Mahony's integral term, ḃ = −k_i·e
+                k_i = dt_s / (c.time_constant_s * c.bias_walking_time_constant_s)
+                b[0] -= k_i * ex
+                b[1] -= k_i * ey
+                b[2] -= k_i * ez
         # q ← q ⊗ exp(ω dt / 2)
         h = 0.5 * dt_s
         dw, dx, dy, dz = 1.0, wx * h, wy * h, wz * h

@@ -626,6 +626,7 @@ class Estimator:
     gyro_bias_rest_accel_m_per_s2: float
     gyro_bias_rest_s: float
     gyro_bias_time_constant_s: float
+    gyro_bias_walking_time_constant_s: float
     jerk_noise_m_per_s3_per_sqrt_hz: float
     accel_measurement_noise_m_per_s2: float
     tof_nis_gate: float
@@ -642,7 +643,8 @@ class Estimator:
     def check(self) -> Iterator[Problem]:
         yield from _positive(self, "orientation_time_constant_s", "accel_gravity_tolerance_m_per_s2",
                              "gyro_bias_rest_rate_dps", "gyro_bias_rest_accel_m_per_s2",
-                             "gyro_bias_time_constant_s", "jerk_noise_m_per_s3_per_sqrt_hz",
+                             "gyro_bias_time_constant_s", "gyro_bias_walking_time_constant_s",
+                             "jerk_noise_m_per_s3_per_sqrt_hz",
                              "accel_measurement_noise_m_per_s2", "tof_nis_gate", "odometry_noise_m",
                              "contact_height_m", "contact_speed_m_per_s", "joint_rate_time_constant_s")
         yield from _non_negative(self, "gyro_bias_rest_s")
