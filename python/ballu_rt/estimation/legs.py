@@ -5,9 +5,9 @@
   0.3 rad/s of noise at 200 Hz).
 - A foot's contact point is the A.2 foot (the centre of the foot's sphere) ``contact.foot_radius_m`` below it,
   in the world: ``p_pelvis + R·foot(q)`` − r·e_z.
-- Contact (§3.2's phases, from the kinematics and the vertical motion): touchdown when the contact point is
-  within ``estimator.contact_height_m`` of the floor and moves vertically slower than
-  ``estimator.contact_speed_m_per_s``; lift-off when it rises above that height.
+- Contact (§3.2's phases, from the kinematics and the motion): touchdown when the contact point is within
+  ``estimator.contact_height_m`` of the floor and moves slower than ``estimator.contact_speed_m_per_s``;
+  lift-off when it rises above that height.
 - Leg odometry: a foot in contact stays where it touched down (its anchor, taken from the estimate at
   touchdown), so the pelvis is at ``anchor − R·foot(q)`` horizontally, and on the floor at z = 0 its height
   is ``r − (R·foot(q))_z`` of the foot lowest under it: both are measurements for the pelvis filter.
@@ -51,6 +51,7 @@ class Legs:
         self.feet_pelvis = np.full((2, 3), math.nan)   # A.2 feet (sphere centres), pelvis frame
         self._r_feet = np.full((2, 3), math.nan)   # R·foot at the last estimate, and its time
         self._feet_t_ns = -1
+        self._foot_vel = np.zeros((2, 3))          # d/dt R·foot, low-passed
         self.contact = [False, False]
         self.anchor = np.full((2, 3), math.nan)        # world contact point of each foot in contact
         self.samples = 0
@@ -92,11 +93,11 @@ class Legs:
         """Contacts from the kinematics and the vertical motion; anchors set at touchdown, cleared at
         lift-off.
 
-        A foot's vertical speed is the pelvis's plus the change of (R·foot)_z since the last estimate (one
-        control period of lag; cheaper than the Jacobian, and the encoders' rates lag as much). A foot touches
-        down when it is low and slow, and stays in contact while it is low. Only the vertical speed: the
-        horizontal one, differenced from encoder counts, is too noisy (one count at the foot, per period, is
-        0.15 m/s)."""
+        A foot's velocity is the pelvis's plus the change of R·foot between estimates, low-passed as the
+        joint rates are (``joint_rate_time_constant_s``: one encoder count at the foot, per period, is
+        0.15 m/s). A foot touches down when it is low and slow, horizontally too (at mid-swing the foot
+        passes close to the floor with no vertical speed, fast forward: not an anchor), and stays in contact
+        while it is low."""
         c = self.config
         r_feet = self.feet_pelvis @ rotation.T
         feet = pelvis_pos + r_feet
@@ -107,11 +108,13 @@ class Legs:
                 self.contact[leg] = False
                 self.anchor[leg] = math.nan
                 continue
-            vz = float(pelvis_vel[2])
-            if dt > 0.0 and math.isfinite(self._r_feet[leg, 2]):
-                vz += (r_feet[leg, 2] - self._r_feet[leg, 2]) / dt
+            if dt > 0.0 and math.isfinite(self._r_feet[leg, 0]):
+                k = dt / (c.rate_time_constant_s + dt)   # the joint rates' low-pass, on the foot's motion
+                self._foot_vel[leg] += k * ((r_feet[leg] - self._r_feet[leg]) / dt - self._foot_vel[leg])
+            vx = float(pelvis_vel[0]) + self._foot_vel[leg, 0]
+            vz = float(pelvis_vel[2]) + self._foot_vel[leg, 2]
             low = feet[leg, 2] < c.contact_height_m
-            slow = abs(vz) < c.contact_speed_m_per_s
+            slow = math.hypot(vx, vz) < c.contact_speed_m_per_s
             touching = bool(low and (slow or self.contact[leg]))  # a foot on the floor stays on it while low
             if touching and not self.contact[leg]:
                 self.anchor[leg] = feet[leg]
