@@ -205,14 +205,16 @@ class OnboardEstimator:
         att, p, legs = self.attitude, self.pelvis, self.legs
         imu_ok = not stale["imu"] and att.initialised
         enc_ok = not stale["joint_enc"]
-        height_ok = enc_ok or not (stale["tof_left"] and stale["tof_right"])
+        # the horizontal position and velocity need the leg odometry (the accelerometer alone drifts within a
+        # step); the height has it too, the ToF is a second source
+        pelvis_ok = imu_ok and enc_ok
         rec["t_ns"] = self.t_ns
         rec["source"] = SOURCE_ESTIMATOR
         rec["orientation_valid"] = imu_ok
         rec["pelvis_quat_wxyz"] = att.q
         rec["pelvis_omega_rad_per_s"] = att.omega_world
         rec["orientation_cov_rad2"] = att.covariance()
-        rec["pelvis_valid"] = imu_ok and height_ok
+        rec["pelvis_valid"] = pelvis_ok
         rec["pelvis_pos_m"] = p.position
         rec["pelvis_vel_m_per_s"] = p.velocity
         rec["pelvis_acc_m_per_s2"] = p.acceleration
