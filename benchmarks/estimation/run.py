@@ -4,9 +4,9 @@
 
 - update cost: µs of CPU per IMU sample (``OnboardEstimator.imu``: the complementary filter, the Kalman
   filter's predict and accelerometer update) and per control period (one IMU and one encoder sample, the ToF
-  pair every third period, contacts, odometry and the record: what the node does each 10 ms), timed with
-  ``time.perf_counter_ns`` over a walk's real sensor sequence; and the Raspberry Pi Zero 2 W estimate with the
-  hw bench's scaling (benchmarks/hw/run.py: this machine's 7-Zip single-thread MIPS against the Zero 2 W's
+  pair every third period, contacts, odometry and the record: what the node does each 10 ms), in CPU time
+  (``time.process_time_ns``) over a walk's real sensor sequence; and the Raspberry Pi Zero 2 W estimate with
+  the hw bench's scaling (benchmarks/hw/run.py: this machine's 7-Zip single-thread MIPS against the Zero 2 W's
   835): the fraction of one Pi core at 100 Hz;
 - RMS errors of the estimate against the simulator's truth (pelvis height, pitch, forward and vertical
   velocity, foot x relative to the pelvis, foot height) and the contact agreement, over walks with the

@@ -7,16 +7,16 @@
   |interval − nominal period|;
 - sample → command latency: for every servo_cmd that answers a new knee_cmd, the time from the newest IMU
   (and encoder) sample published before the controller published that knee_cmd to the moment the servo driver
-  wrote the pulse (servo_cmd.t_ns). With the simulator's truth as the state source (until the estimator
-  exists, issue 14) the command is computed from `state`, not from the samples, so this is the age of the
-  newest sample at the decision plus the command path (knee_cmd → PWM): what an estimator in the loop adds its
-  own computation to; both parts are reported;
+  wrote the pulse (servo_cmd.t_ns). The command is computed from `state`, which the on-board estimator
+  writes from the samples (issue 14), so this is the age of the newest sample at the decision (the estimator
+  and the controller in between) plus the command path (knee_cmd → PWM); both parts are reported;
 - CPU (user + system time over the window) and peak RSS of the on-board processes (sensor poller, servo
-  driver, controller), and an estimate of the Raspberry Pi Zero 2 W's load: CPU time × the ratio of this
-  machine's 7-Zip single-thread rating (`7z b -mmt1`, measured here when 7z is installed) to the Zero 2 W's
-  (835 MIPS at 1 GHz, one core: Thomas Kaiser, "A quick look at RPi Zero 2 W", github.com/ThomasKaiser/
-  Knowledge, articles/Quick_Review_of_RPi_Zero_2_W.md). 7-Zip is integer and memory work, as a Python
-  node's interpreter loop is; the estimate is an order of magnitude, not a measurement on the Pi.
+  driver, estimator, controller), and an estimate of the Raspberry Pi Zero 2 W's load: CPU time × the ratio
+  of this machine's 7-Zip single-thread rating (`7z b -mmt1`, measured here when 7z is installed) to the
+  Zero 2 W's (835 MIPS at 1 GHz, one core: Thomas Kaiser, "A quick look at RPi Zero 2 W",
+  github.com/ThomasKaiser/Knowledge/articles/Quick_Review_of_RPi_Zero_2_W.md). 7-Zip is integer and memory
+  work, as a Python node's interpreter loop is; the estimate is an order of magnitude, not a measurement on
+  the Pi.
 
 Goals (issue 12): the on-board stack under 25 % of one Pi core; sample → command p99 under one control period
 (10 ms). The machine is shared and not real-time tuned: read the numbers as this machine's.
@@ -44,7 +44,7 @@ import numpy as np
 from tqdm import tqdm
 
 REPO = Path(__file__).resolve().parents[2]
-ONBOARD = ("sensor_poller", "servo_driver", "controller")
+ONBOARD = ("sensor_poller", "servo_driver", "estimator", "controller")
 ZERO2W_7ZIP_MIPS_1CORE = 835.0  # Thomas Kaiser's review (module docstring), 1000 MHz, one core
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 

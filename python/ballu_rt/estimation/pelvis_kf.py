@@ -28,6 +28,8 @@ from filterpy.kalman import KalmanFilter
 
 #: Index of each axis' position, velocity, acceleration in the state vector.
 POS, VEL, ACC = (0, 3, 6), (1, 4, 7), (2, 5, 8)
+_POS, _VEL, _ACC = np.array(POS), np.array(VEL), np.array(ACC)
+_POS_POS, _VEL_VEL = np.ix_(POS, POS), np.ix_(VEL, VEL)
 
 
 @dataclass(frozen=True)
@@ -148,18 +150,18 @@ class PelvisFilter:
 
     @property
     def position(self) -> np.ndarray:
-        return self.kf.x[list(POS), 0]
+        return self.kf.x[_POS, 0]
 
     @property
     def velocity(self) -> np.ndarray:
-        return self.kf.x[list(VEL), 0]
+        return self.kf.x[_VEL, 0]
 
     @property
     def acceleration(self) -> np.ndarray:
-        return self.kf.x[list(ACC), 0]
+        return self.kf.x[_ACC, 0]
 
     def position_covariance(self) -> np.ndarray:
-        return self.kf.P[np.ix_(POS, POS)]
+        return self.kf.P[_POS_POS]
 
     def velocity_covariance(self) -> np.ndarray:
-        return self.kf.P[np.ix_(VEL, VEL)]
+        return self.kf.P[_VEL_VEL]

@@ -94,7 +94,7 @@ def walk_on_estimate(robot: str = "ballu2", *, controller: str = "data-driven", 
         t_ns = round(sim.time_s * 1e9)
         imu, enc = sensors.imu(sim.data), sensors.encoders(sim.data)
         tof = sensors.tof(sim.data) if i % tof_every == 0 else None
-        t0 = time.perf_counter_ns()
+        t0 = time.process_time_ns()
         est.knee_command(t_ns, bool(cmd[0]), bool(cmd[1]))
         est.imu(t_ns, imu.accel_m_per_s2, imu.gyro_rad_per_s)
         est.encoders(t_ns, enc.angle_rad, enc.valid)
@@ -102,7 +102,7 @@ def walk_on_estimate(robot: str = "ballu2", *, controller: str = "data-driven", 
             for sensor in (0, 1):
                 est.tof(t_ns, sensor, int(tof.status[sensor]), float(tof.range_m[sensor]))
         est.write(rec_e, t_ns)
-        spent_ns += time.perf_counter_ns() - t0
+        spent_ns += time.process_time_ns() - t0
         sim.write_state(rec_t, obs=sim.observation_vector(), t_ns=t_ns)
         for k, f in COMPARED.items():
             truth[k].append(f(rec_t))
