@@ -44,3 +44,16 @@ def test_the_data_driven_controller_walks_on_the_estimate() -> None:
     key = "mean_forward_speed_after_settle_m_per_s"
     assert on_est.summary[key] > 0.9 * on_truth.summary[key], (on_est.summary[key], on_truth.summary[key])
     assert on_est.summary["sink_down_events"] == 0
+
+
+def test_the_eval_runs_on_the_estimate_use_the_estimator() -> None:
+    """`ballu-rt eval`'s "on the on-board estimate" experiment: the data-driven controller decides from the
+    estimate (its inputs differ from the truth-fed run's) and never falls back."""
+    from ballu_rt.eval.experiments import EXPERIMENTS, EvalConfig, run_one
+
+    cfg = EvalConfig(duration_s=8.0, settle_s=4.0)
+    runs = {name: run_one(next(e for e in EXPERIMENTS if e.name == name), cfg, 0)
+            for name in ("nominal_2d", "nominal_2d_estimate")}
+    on_est = runs["nominal_2d_estimate"]["metrics"]
+    assert on_est["fallback_decisions"] == 0 and on_est["speed_m_per_s"] > 0.05
+    assert runs["nominal_2d"]["columns"]["p_c_x"][-1] != runs["nominal_2d_estimate"]["columns"]["p_c_x"][-1]

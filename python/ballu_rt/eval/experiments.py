@@ -11,6 +11,9 @@ said otherwise):
   + to −) — its standard deviation and range (a perfect limit cycle has one apex height);
 * in 3D: lateral drift and heading change (the pattern generator "cannot walk straight", §4.6.3);
 * mean DS / SS durations (the mass changes should lengthen DS and shorten SS, §4.6.2.1).
+
+The controllers read the simulator's truth, except in the runs "on the on-board estimate" (``state``), where
+they read what the on-board estimator makes of the simulated sensors (``ballu_rt.eval.on_estimate``).
 """
 
 from __future__ import annotations
@@ -39,6 +42,8 @@ class Experiment:
     overrides: dict[str, str] = field(default_factory=dict)
     dissertation: str = ""
     speed_trim: bool = False      # data-driven with the speed trim of ``control.data_driven`` (not in §4.4)
+    state: str = "truth"          # what the controller reads: the simulator's "truth", or the on-board
+                                  # "estimate" from the simulated sensors (``eval.on_estimate``, issue 14)
 
 
 EXPERIMENTS: tuple[Experiment, ...] = (
@@ -72,6 +77,12 @@ EXPERIMENTS: tuple[Experiment, ...] = (
                speed_trim=True, dissertation="(not in the dissertation)"),
     Experiment("fast_trim", "commanded 0.32 m/s, with speed trim", "data-driven", speed_m_per_s=0.32,
                speed_trim=True, dissertation="(not in the dissertation)"),
+    Experiment("nominal_2d_estimate", "nominal, 0.18 m/s, 2D, on the on-board estimate", "data-driven",
+               state="estimate",
+               dissertation="(§2.3.4's estimator in the loop: IMU, ToF and encoders with their noise "
+                            "and bias)"),
+    Experiment("nominal_2d_trim_estimate", "nominal, 0.18 m/s, 2D, with speed trim, on the on-board estimate",
+               "data-driven", speed_trim=True, state="estimate", dissertation="(not in the dissertation)"),
     Experiment("expert_2d", "automated expert (the teacher), 0.18 m/s, 2D", "expert",
                dissertation="(no counterpart: the dissertation's teachers were human teleoperators)"),
     Experiment("pattern_2d", "pattern generator 0.94 s / 0.31 s, 2D", "pattern",
@@ -132,6 +143,12 @@ def run_one(exp: Experiment, cfg: EvalConfig, seed: int) -> dict[str, Any]:
                                  first_leg=LEGS[seed % 2], seed=seed,
                                  speed_trim_gain=cfg.speed_trim_gain if exp.speed_trim else 0.0)
     ctrl = controller.impl if exp.controller == "data-driven" else None
+    if exp.state == "estimate":
+        from ballu_rt.eval.on_estimate import StateFromEstimator
+
+        controller = StateFromEstimator(sim, controller, seed=seed)
+    elif exp.state != "truth":
+        raise ValueError(f"experiment {exp.name}: state must be 'truth' or 'estimate', got {exp.state!r}")
     trace = simulate(sim, controller, cfg.duration_s, seed=seed)
     cols = trace.as_dict()
     summary = summarize(cols, leg_length_m=sim.leg_length_m, mode=exp.mode, settle_s=cfg.settle_s)

@@ -91,20 +91,27 @@ class EstimatorNode(Node):
                 r = sample.record
                 left, right = self.knees.to_binary(r["knee_target_rad"]) if bool(r["enable"]) else (0, 0)
                 est.knee_command(int(r["t_ns"]), bool(left), bool(right))
-        events: list[tuple[int, int, Any]] = []   # (t_ns, kind, record): imu 0, joint_enc 1, tof 2
-        for kind, reader in enumerate((self.imu, self.enc, self.tof)):
-            batch = self._batch(reader)
-            if batch is not None and len(batch.records):
-                events.extend((int(t), kind, rec) for t, rec in zip(batch.records["t_ns"].tolist(),
-                                                                    batch.records, strict=True))
-        events.sort(key=lambda e: (e[0], e[1]))
-        for t_ns, kind, rec in events:
-            if kind == 0:
-                est.imu(t_ns, rec["accel_m_per_s2"], rec["gyro_rad_per_s"])
-            elif kind == 1:
-                est.encoders(t_ns, rec["angle_rad"], rec["valid"])
-            else:
-                est.tof(t_ns, int(rec["sensor"]), int(rec["range_status"]), float(rec["range_m"]))
+        # Each stream's new samples in order, the IMU first: it moves the filters' time, the encoders and the
+        # ToF are applied at it (their samples are at most one period apart). Columns as Python lists: one
+        # conversion per batch instead of a field access per record.
+        batch = self._batch(self.imu)
+        if batch is not None and len(batch.records):
+            r = batch.records
+            for t_ns, acc, gyro in zip(r["t_ns"].tolist(), r["accel_m_per_s2"].tolist(),
+                                       r["gyro_rad_per_s"].tolist(), strict=True):
+                est.imu(t_ns, acc, gyro)
+        batch = self._batch(self.enc)
+        if batch is not None and len(batch.records):
+            r = batch.records
+            for t_ns, angle, valid in zip(r["t_ns"].tolist(), r["angle_rad"], r["valid"], strict=True):
+                est.encoders(t_ns, angle, valid)
+        batch = self._batch(self.tof)
+        if batch is not None and len(batch.records):
+            r = batch.records
+            for t_ns, sensor, status, range_m in zip(r["t_ns"].tolist(), r["sensor"].tolist(),
+                                                     r["range_status"].tolist(), r["range_m"].tolist(),
+                                                     strict=True):
+                est.tof(t_ns, sensor, status, range_m)
         if est.t_ns < 0:
             return   # no IMU sample yet: nothing to say
         est.write(self.record, now_ns)
