@@ -221,3 +221,16 @@ def test_an_outlier_is_gated_and_the_gate_is_a_knob() -> None:
     wide.t_ns = est.t_ns
     assert wide.tof(est.t_ns, 0, 11, off_edge)       # a gate this wide lets it in
     assert wide.pelvis.position[2] > z + 0.001 and wide.pelvis.tof_rejected == 0
+
+
+def test_jittered_sample_periods_keep_the_filter_time_exact() -> None:
+    """The predict step's F and Q are cached per 0.1 ms; the remainder is carried over, so a coasting pelvis
+    ends where the sum of the true periods puts it, not where the rounded ones would."""
+    kf = PelvisFilter(PelvisFilterConfig.from_robot(ROBOT))
+    kf.kf.x[1, 0] = 1.0   # 1 m/s forward, no acceleration
+    rng = np.random.default_rng(2)
+    dts = 1 / 104 + rng.uniform(-4e-4, 4e-4, 2000) + 3.3e-5   # off the 0.1 ms grid on purpose
+    for dt in dts:
+        kf.predict(float(dt))
+    assert kf.position[0] == pytest.approx(float(np.sum(dts)), abs=1e-4)
+    assert len(kf._cache) <= 12

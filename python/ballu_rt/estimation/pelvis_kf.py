@@ -14,8 +14,8 @@ Measurements:
 - leg odometry: the pelvis position a foot in contact implies (``ballu_rt.estimation.legs``), noise
   ``estimator.odometry_noise_m``.
 
-The predict step's F and Q depend on dt only; they are cached per dt (in µs), since the IMU's sample period
-barely changes.
+The predict step's F and Q depend on dt only; they are cached per multiple of ``DT_STEP_S`` (0.1 ms), the
+remainder carried to the next predict: the IMU's sample period jitters by a few of them.
 """
 
 from __future__ import annotations
@@ -30,6 +30,8 @@ from filterpy.kalman import KalmanFilter
 POS, VEL, ACC = (0, 3, 6), (1, 4, 7), (2, 5, 8)
 _POS, _VEL, _ACC = np.array(POS), np.array(VEL), np.array(ACC)
 _POS_POS, _VEL_VEL = np.ix_(POS, POS), np.ix_(VEL, VEL)
+#: The predict step's time quantum (F and Q are cached per multiple of it; the remainder is carried over).
+DT_STEP_S = 1e-4
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,7 @@ class PelvisFilter:
         kf.P = np.diag([0.05 ** 2, 0.05 ** 2, 1.0, 0.05 ** 2, 0.05 ** 2, 1.0, 0.05 ** 2, 0.05 ** 2, 1.0])
         self.kf = kf
         self._cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._dt_carry_s = 0.0
         self.h_acc = np.zeros((3, 9))
         self.h_acc[[0, 1, 2], list(ACC)] = 1.0
         self.r_acc = np.eye(3) * config.accel_noise_m_per_s2 ** 2
@@ -98,25 +101,31 @@ class PelvisFilter:
         self.last_nis = math.nan
         self.nis_accel = math.nan
 
-    def _model(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        key = round(dt * 1e6)
+    def _model(self, key: int) -> tuple[np.ndarray, np.ndarray]:
+        """F and Q for dt = key × DT_STEP_S, cached (a sample period jitters by a few DT_STEP_S)."""
         m = self._cache.get(key)
         if m is None:
-            f1, q1 = _block(key * 1e-6)
+            f1, q1 = _block(key * DT_STEP_S)
             f, q = np.zeros((9, 9)), np.zeros((9, 9))
             q1 = q1 * self.config.jerk_noise_m_per_s3_per_sqrt_hz ** 2
             for axis in range(3):
                 idx = np.ix_((POS[axis], VEL[axis], ACC[axis]), (POS[axis], VEL[axis], ACC[axis]))
                 f[idx], q[idx] = f1, q1
-            if len(self._cache) > 64:
+            if len(self._cache) > 256:
                 self._cache.clear()
             m = self._cache[key] = (f, q)
         return m
 
     def predict(self, dt_s: float) -> None:
+        """Predict ``dt_s`` ahead, in whole DT_STEP_S; the remainder is carried to the next predict, so the
+        filter's time stays exact while F and Q come from a small cache."""
         if dt_s > 0.0:
-            f, q = self._model(dt_s)
-            self.kf.predict(F=f, Q=q)
+            total = dt_s + self._dt_carry_s
+            key = round(total / DT_STEP_S)
+            self._dt_carry_s = total - key * DT_STEP_S
+            if key > 0:
+                f, q = self._model(key)
+                self.kf.predict(F=f, Q=q)
 
     def update_accel(self, world_acc_m_per_s2: np.ndarray) -> None:
         """The world-frame acceleration (gravity removed)."""
