@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -56,18 +57,24 @@ class Legs:
         self.anchor = np.full((2, 3), math.nan)        # world contact point of each foot in contact
         self.samples = 0
 
-    def update_encoders(self, t_ns: int, angle_rad: np.ndarray, valid: np.ndarray) -> None:
-        """One ``joint_enc`` sample."""
-        a = np.asarray(angle_rad, dtype=float)
-        ok = np.asarray(valid, dtype=bool)
-        if self._last_t_ns >= 0 and t_ns > self._last_t_ns:
-            dt = (t_ns - self._last_t_ns) * 1e-9
-            both = ok & self.valid
-            diff = (a - self.angle + math.pi) % (2 * math.pi) - math.pi   # one turn: wrap
-            k = dt / (self.config.rate_time_constant_s + dt)
-            self.rate = np.where(both, self.rate + k * (diff / dt - self.rate), np.where(ok, self.rate, 0.0))
-        self.angle = np.where(ok, a, self.angle)
-        self.valid = ok & np.isfinite(self.angle)
+    def update_encoders(self, t_ns: int, angle_rad: Any, valid: Any) -> None:
+        """One ``joint_enc`` sample (plain floats: it runs at the encoder rate, 200 Hz)."""
+        angles = [float(v) for v in angle_rad]
+        oks = [bool(v) for v in valid]
+        old_a, old_r, old_ok = self.angle.tolist(), self.rate.tolist(), self.valid.tolist()
+        dt = (t_ns - self._last_t_ns) * 1e-9 if self._last_t_ns >= 0 and t_ns > self._last_t_ns else 0.0
+        k = dt / (self.config.rate_time_constant_s + dt)
+        two_pi = 2.0 * math.pi
+        for j in range(4):
+            if not oks[j]:
+                angles[j] = old_a[j]          # keep the last good angle; its group is invalid
+                old_r[j] = 0.0
+            elif dt > 0.0 and old_ok[j]:
+                diff = (angles[j] - old_a[j] + math.pi) % two_pi - math.pi   # one turn: wrap
+                old_r[j] += k * (diff / dt - old_r[j])
+        self.angle[:] = angles
+        self.rate[:] = old_r
+        self.valid[:] = [ok and math.isfinite(a) for ok, a in zip(oks, angles, strict=True)]
         self._last_t_ns = t_ns
         self.samples += 1
 
