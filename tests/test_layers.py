@@ -41,6 +41,7 @@ SHARED = {"_core", "__init__"}  # the C++ extension (the bus's core) and the pac
 HEAVY = ("torch", "sklearn", "mujoco", "cv2")
 #: The robot side: everything that runs on the Pi.
 ROBOT_SIDE = ("bus", "node", "state", "control", "estimation", "hw", "sync", "nodes.controller",
+              "nodes.estimator",
               "nodes.teleop", "nodes.knee_command", "nodes.sensor_poller", "nodes.servo_driver")
 #: Inside the robot side's packages, what runs off-board: the camera tracker (OpenCV; DESIGN.md §1).
 OFF_BOARD = ("estimation.camera",)
