@@ -1,6 +1,7 @@
 # On the workstation: the off-board architecture of Fig. 2.15, workstation half. The robot's sensors arrive
 # through the sync daemon; the state source, the controller and the logger run here, and the knee commands go
-# back down. The robot half is config/offboard-robot.yaml.
+# back down: the estimator (ballu_rt.nodes.estimator, the on-board one run here on the mirrored samples)
+# writes `state`. The robot half is config/offboard-robot.yaml.
 #
 #   ballu-rt attach ballu3.local --config offboard-workstation.yaml   # HOST replaces sync.connect below
 #   ballu-rt up config/offboard-workstation.yaml                       # or as it is (robot.local)
@@ -13,7 +14,7 @@ run_dir: out/offboard
 defaults:
   restart: {policy: on-failure, backoff_s: 0.5, backoff_max_s: 5.0, max_restarts: 5, window_s: 60}
   stop_timeout_s: 5.0
-external_writers: [state, teleop]   # the state source: an off-board estimator, the camera tracker, ...
+external_writers: [teleop]         # the operator's commands (ballu_rt.nodes.teleop, a script)
 processes:
   sync:
     module: ballu_rt.nodes.syncd
@@ -26,6 +27,13 @@ processes:
     args: [--out, "{run_dir}/log", --rotate-s, "600"]
     reads: [imu, tof, joint_enc, servo_cmd, sensor_health, knee_cmd, state, teleop, link, events, robot_events,
             robot_node_sensor_poller, robot_node_servo_driver]
+    after: [sync]
+  estimator:
+    module: ballu_rt.nodes.estimator
+    rate_hz: 100
+    args: [--robot, ballu3]
+    reads: [imu, tof, joint_enc, knee_cmd]
+    writes: [state]
     after: [sync]
   controller:
     module: ballu_rt.nodes.controller
