@@ -413,3 +413,14 @@ def test_the_robots_heartbeats_are_mirrored_by_name(tmp_path: Path) -> None:
     (tmp_path / "launch.yaml").write_text(text.replace("  poller: {module: json.tool, writes: [imu]}\n", ""))
     assert load_launch(tmp_path / "launch.yaml").process("logger").reads["robot_node_poller"] == \
         "robot_node_poller"
+
+
+@pytest.mark.parametrize("name", ["offboard-workstation.yaml", "hil-offboard-workstation.yaml"])
+def test_a_workstation_file_with_the_robots_heartbeats_passes_the_check(name: str) -> None:
+    """``up --check``'s node checks see the bus the supervisor will make (robot_node_<name> included)."""
+    from ballu_rt.supervisor.daemon import preflight
+
+    cfg = load_launch(Path(__file__).resolve().parents[2] / "config" / name)
+    assert cfg.sync is not None and cfg.sync.heartbeats
+    problems = preflight(cfg, cfg.namespace)
+    assert all(v is None for v in problems.values()), problems

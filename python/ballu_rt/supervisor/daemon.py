@@ -190,11 +190,10 @@ def child_env(cfg: LaunchConfig, spec: Any, namespace: str, run_dir: Path, durat
 def preflight(cfg: LaunchConfig, namespace: str, duration_s: float | None = None) -> dict[str, str | None]:
     """``up --check``: every module process imported and its command line checked, in a child process
     (``supervisor.preflight``): {name: None if fine, else the error}."""
-    from ballu_rt.node import heartbeat as hb
     from ballu_rt.supervisor.preflight import check_processes
 
     run_dir = Path(cfg.run_dir).resolve() / "<run>"
-    channels = list(cfg.channel_names) + [hb.heartbeat_channel(p.name) for p in cfg.processes if p.heartbeat]
+    channels = list(cfg.bus_table().channels()) if cfg.table is not None else []  # the bus it will create
     requests = []
     for spec in cfg.processes:
         if spec.module is None:
