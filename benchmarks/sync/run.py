@@ -88,7 +88,8 @@ def channels_file(tmp: Path) -> Path:
 class Link:
     """Two buses and two ballu-syncd between them (through a proxy when given)."""
 
-    def __init__(self, tmp: Path, proxy: dict[str, Any] | None = None, spin_us: int = 0) -> None:
+    def __init__(self, tmp: Path, proxy: dict[str, Any] | None = None, spin_us: int = 0,
+                 cpus: set[int] | None = None) -> None:
         from ballu_rt.bus import Bus, ChannelTable
         from ballu_rt.bus.binaries import binary
 
@@ -111,11 +112,12 @@ class Link:
         chans = ",".join(f"b{s}" for s in SIZES)
         exe = str(binary("ballu-syncd"))
         common = ["--key", str(key), "--link-channel", "", "-q", "--spin-us", str(spin_us)]
+        pin = None if cpus is None else (lambda: os.sched_setaffinity(0, cpus))
         self.procs = [
             subprocess.Popen([exe, "-n", self.a_ns, "--listen", f"127.0.0.1:{port}", "--send", chans,
-                              *common]),
+                              *common], preexec_fn=pin),
             subprocess.Popen([exe, "-n", self.b_ns, "--connect", f"{target[0]}:{target[1]}", "--recv", chans,
-                              *common]),
+                              *common], preexec_fn=pin),
         ]
         self.wait_up()
 
@@ -333,6 +335,23 @@ def main() -> int:
         lat[f"raw TCP loopback {size} B"] = raw_tcp_latency(size, n, period)
         lat[f"ZeroMQ PUSH/PULL tcp loopback {size} B"] = zmq_latency(size, n, period)
         lat[f"Zenoh peer tcp loopback {size} B"] = zenoh_latency(size, n, period)
+    # The same rows with every process and thread on one CPU: what a wake-up costs when it need not cross to
+    # another (on this VM a cross-CPU wake-up of an idle vCPU is slow; a record through ballu-syncd takes
+    # three of them, raw TCP's receiver one, in the writer's own process).
+    pinned = result["pinned_cpu0"] = {}
+    everything = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {0})
+    try:
+        link = Link(tmp, spin_us=a.spin_us, cpus={0})
+        try:
+            pinned["ballu-syncd loopback 64 B"] = sync_latency(link, 64, n, period)
+        finally:
+            link.close()
+        pinned["raw TCP loopback 64 B"] = raw_tcp_latency(64, n, period)
+        pinned["ZeroMQ PUSH/PULL tcp loopback 64 B"] = zmq_latency(64, n, period)
+        pinned["Zenoh peer tcp loopback 64 B"] = zenoh_latency(64, n, period)
+    finally:
+        os.sched_setaffinity(0, everything)
     goal = {}
     for size in SIZES:
         ours = lat[f"ballu-syncd loopback {size} B"].get("p50_us")
@@ -342,14 +361,21 @@ def main() -> int:
         goal[f"{size} B"] = {"ballu_p50_over_raw_tcp": ours / floor if ours and floor else None,
                              "within_1_5x_of_raw_tcp": bool(ours and floor and ours <= 1.5 * floor),
                              "ahead_of": {k: bool(ours and v and ours < v) for k, v in peers.items()}}
+    one_cpu = result["pinned_cpu0"]
+    ours, floor = (one_cpu[f"{k} loopback 64 B"].get("p50_us") for k in ("ballu-syncd", "raw TCP"))
+    goal["64 B on CPU 0"] = {"ballu_p50_over_raw_tcp": ours / floor if ours and floor else None,
+                             "within_1_5x_of_raw_tcp": bool(ours and floor and ours <= 1.5 * floor),
+                             "ahead_of": {k: bool(ours and v.get("p50_us") and ours < v["p50_us"])
+                                          for k, v in result["pinned_cpu0"].items()
+                                          if "ZeroMQ" in k or "Zenoh" in k}}
     result["goal"] = goal
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(result, indent=2) + "\n")
-    for k, v in lat.items():
+    for k, v in [*lat.items(), *((f"{k} (CPU 0)", v) for k, v in result["pinned_cpu0"].items())]:
         if "p50_us" in v:
-            print(f"{k:<40} p50 {v['p50_us']:8.1f} µs  p99 {v['p99_us']:8.1f} µs")
+            print(f"{k:<48} p50 {v['p50_us']:8.1f} µs  p99 {v['p99_us']:8.1f} µs")
         else:
-            print(f"{k:<40} {v}")
+            print(f"{k:<48} {v}")
     t = result["throughput"]["ballu-syncd loopback 64 B"]
     c = result["cpu"]["ballu-syncd 1000 records/s"]
     print(f"throughput {t['records_per_s']:.0f} records/s; "
