@@ -1,6 +1,6 @@
 # The off-board architecture (Fig. 2.15) in hardware-in-the-loop, robot half: the simulated robot with its
 # on-board drivers (the sensor poller on emulated chips, the servo driver and its watchdog) and the sync daemon,
-# which sends the sensors and the state to the workstation and receives the knee commands. The other half is
+# which sends the sensors (and, for comparison, the simulator's truth) to the workstation and receives the knee commands. The other half is
 # config/hil-offboard-workstation.yaml (the controller and the logger); both run here, over loopback:
 #
 #   ballu-rt sync keygen --out ~/.config/ballu-rt/sync.key         # once: the link's key
@@ -19,7 +19,7 @@ processes:
   sync:
     module: ballu_rt.nodes.syncd
     args: [--from, "{launch_file}"]   # the sync: section below
-    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info, events]
+    reads: [imu, tof, joint_enc, servo_cmd, sensor_health, sim_truth, sim_info, events]
     writes: [knee_cmd, link]
   sensor_poller:
     module: ballu_rt.nodes.sensor_poller
@@ -38,7 +38,7 @@ processes:
     after: [sensor_poller, servo_driver, sync]
     args: [--robot, ballu2, --mode, "2d", --seed, "0", --realtime, --servo-input, servo_cmd]
     reads: [servo_cmd]
-    writes: [clock, hil_sensors, sim_truth, state, sim_forces, sim_qpos, sim_info]
+    writes: [clock, hil_sensors, sim_truth, sim_forces, sim_qpos, sim_info]
     required: true
 
 # What the sync daemon mirrors (ballu_rt.sync.config; the robot's half and the workstation's list the same).
@@ -46,7 +46,7 @@ sync:
   role: robot
   listen: 127.0.0.1:7447
   key_file: ~/.config/ballu-rt/sync.key   # `ballu-rt sync keygen --out ~/.config/ballu-rt/sync.key`
-  up: [imu, tof, joint_enc, servo_cmd, sensor_health, state, sim_truth, sim_info, {events: robot_events}]
+  up: [imu, tof, joint_enc, servo_cmd, sensor_health, sim_truth, sim_info, {events: robot_events}]
   down: [knee_cmd]
   heartbeats: [sensor_poller, servo_driver, sim_bridge]   # the robot's nodes' heartbeats, as robot_node_<name> there
   heartbeat_s: 0.1

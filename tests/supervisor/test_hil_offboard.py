@@ -62,7 +62,7 @@ def test_the_robot_walks_with_its_controller_across_the_link(tmp_path, start_up)
     assert (len(imu_t) - 1) / (imu_t[-1] - imu_t[0]) == pytest.approx(104.0, rel=0.05)
     summary = json.loads((ws.run_dir / "summary.json").read_text())
     walk = summary["walk"]
-    assert walk["mean_forward_speed_after_settle_m_per_s"] > 0.08, walk  # truth-fed: ≈ 0.13 m/s
+    assert walk["mean_forward_speed_after_settle_m_per_s"] > 0.08, walk  # on the estimate, off board
     # The robot's events (its supervisor's lines: its processes starting) arrive as robot_events.
     from ballu_rt.bus.text import decode_text
 
