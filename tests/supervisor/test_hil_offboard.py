@@ -74,4 +74,5 @@ def test_the_robot_walks_with_its_controller_across_the_link(tmp_path, start_up)
         beats = log[f"robot_node_{name}"].records
         assert len(beats) > 10 and beats["pid"][-1] > 0 and beats["loops"][-1] > beats["loops"][0], name
     link = log["link"].records
-    assert bool(link["connected"][-1]) and link["rtt_ns"][-1] > 8e6  # the proxy's 2 × 5 ms are in the RTT
+    # the proxy's 2 × (5 ± 3) ms are in the RTT: its median is near 10 ms (one sample may be as low as 4)
+    assert bool(link["connected"][-1]) and np.median(link["rtt_ns"][link["rtt_ns"] > 0]) > 8e6

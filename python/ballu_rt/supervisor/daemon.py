@@ -380,7 +380,11 @@ class Supervisor:
                 if p.spec.required and p.state in (State.EXITED, State.FAILED) and not self.stopping:
                     if p.state == State.FAILED or (p.last_exit or 0) != 0:
                         self.exit_code = 1
-                    self.request_stop(f"required process '{p.name}' ended: {p.reason}")
+                        self.request_stop(f"required process '{p.name}' ended: {p.reason}")
+                    else:  # a clean end at the run's duration (the simulator ends there): the duration
+                        self._check_duration(None)
+                        if not self.stopping:
+                            self.request_stop(f"required process '{p.name}' ended: {p.reason}")
                 if p.state == State.FAILED:
                     self.exit_code = 1
         return changed
